@@ -1,0 +1,3 @@
+"""cml: robotic garment perception and manipulation."""
+
+__version__ = "0.1.0"
