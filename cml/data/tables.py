@@ -104,3 +104,8 @@ def ctu_categories(ctu_type: str) -> tuple[int, ...]:
     if key not in CTU_TO_DEEPFASHION:
         raise KeyError(f"unknown CTU garment type {ctu_type!r}; known: {', '.join(CTU_TO_DEEPFASHION)}")
     return tuple(category_index(n) for n in CTU_TO_DEEPFASHION[key])
+
+
+#: Input normalisation of the network (ImageNet statistics, RGB, on images scaled to [0, 1]).
+IMAGE_MEAN: Final[tuple[float, float, float]] = (0.485, 0.456, 0.406)
+IMAGE_STD: Final[tuple[float, float, float]] = (0.229, 0.224, 0.225)

@@ -1,0 +1,175 @@
+"""Torch ``Dataset`` over :class:`~cml.data.schema.Annotation` records: crop, resize, augment, encode heatmaps."""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+from torch.utils.data import Dataset, default_collate
+
+from cml.data.codec import HeatmapCodec
+from cml.data.errors import DataError, OnError, ProblemReport
+from cml.data.schema import Annotation, Sample, load_sample
+from cml.data.tables import IMAGE_MEAN, IMAGE_STD
+
+Augment = Callable[..., dict[str, Any]]
+
+
+def crop_and_resize(
+    sample: Sample, out_size: tuple[int, int], enlarge: float = 1.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Crop the (enlarged) bbox and resize it to ``out_size``; pixels outside the image are black.
+
+    Args:
+        sample: the source sample.
+        out_size: ``(w, h)`` of the result.
+        enlarge: the bbox is scaled about its centre by this factor before cropping.
+
+    Returns:
+        ``(image (h, w, 3) uint8, landmarks (8, 2) float32 in output pixels, affine (2, 3) source -> output)``.
+    """
+    x1, y1, x2, y2 = (float(v) for v in sample.bbox)
+    cx, cy = (x1 + x2) / 2, (y1 + y2) / 2
+    bw, bh = (x2 - x1) * enlarge, (y2 - y1) * enlarge
+    w, h = out_size
+    sx, sy = w / bw, h / bh
+    # Maps the crop's continuous box [cx-bw/2, cx+bw/2] onto [0, w] (pixel-centre convention: x_out + 0.5 = ...).
+    affine = np.array([[sx, 0, -(cx - bw / 2) * sx - 0.5 + 0.5 * sx], [0, sy, -(cy - bh / 2) * sy - 0.5 + 0.5 * sy]])
+    image = cv2.warpAffine(
+        sample.image, affine, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0)
+    )
+    lms = sample.landmarks.astype(np.float64) @ affine[:, :2].T + affine[:, 2]
+    return image, lms.astype(np.float32), affine
+
+
+def item_seed(base_seed: int, epoch: int, index: int) -> int:
+    """A 32-bit seed for one item of one epoch, independent of worker count and order (exact resume)."""
+    digest = hashlib.blake2b(f"{base_seed}/{epoch}/{index}".encode(), digest_size=4).digest()
+    return int.from_bytes(digest, "little")
+
+
+class LandmarkDataset(Dataset[dict[str, Any] | None]):
+    """Garment crops with heatmap targets.
+
+    Each item is the sample's bbox (enlarged by ``bbox_enlarge``) resized to ``input_size``, augmented, with
+    landmarks that leave the image marked invisible and not in the picture. The augmentation of item ``i`` in epoch
+    ``e`` is seeded by :func:`item_seed` ``(seed, e, i)``, so every DataLoader worker draws its own stream, the same
+    seed reproduces the same epoch whatever the number of workers, and a resumed run sees the same augmentations.
+    Call :meth:`set_epoch` before each epoch (with non-persistent workers, the default).
+
+    Args:
+        annotations: records from any reader.
+        input_size: ``(w, h)`` of the network input.
+        heatmap_size: ``(w, h)`` of the targets (default: input size).
+        sigma: heatmap Gaussian sigma in heatmap pixels.
+        bbox_enlarge: bbox scale factor before cropping.
+        augment: albumentations-style callable ``augment(image=, keypoints=, bboxes=) -> dict``; with a
+            ``set_random_seed(seed)`` method it is reseeded per item.
+        seed: base seed of the augmentation streams.
+        on_error: ``"raise"``: a bad sample raises :class:`~cml.data.errors.DataError`; ``"skip"``: the item is
+            ``None`` and :func:`collate_skip` drops it and records it in the batch's ``"skipped"`` list.
+    """
+
+    def __init__(
+        self,
+        annotations: Sequence[Annotation],
+        *,
+        input_size: tuple[int, int],
+        heatmap_size: tuple[int, int] | None = None,
+        sigma: float = 2.0,
+        bbox_enlarge: float = 1.0,
+        augment: Augment | None = None,
+        seed: int = 0,
+        on_error: OnError = "raise",
+    ) -> None:
+        self.annotations = list(annotations)
+        self.input_size = (int(input_size[0]), int(input_size[1]))
+        self.codec = HeatmapCodec(self.input_size, heatmap_size or self.input_size, sigma)
+        self.bbox_enlarge = bbox_enlarge
+        self.augment = augment
+        self.seed = seed
+        self.on_error = on_error
+        self.epoch = 0
+        self._mean = np.array(IMAGE_MEAN, np.float32) * 255
+        self._std = np.array(IMAGE_STD, np.float32) * 255
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def __len__(self) -> int:
+        return len(self.annotations)
+
+    def __getitem__(self, index: int) -> dict[str, Any] | None:
+        try:
+            return self._load(index)
+        except DataError as e:
+            if self.on_error == "raise":
+                raise
+            return {"skipped": f"{e}"}
+
+    def prepare(self, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, Sample]:
+        """The augmented crop before tensor conversion.
+
+        Returns:
+            ``(image (h, w, 3) uint8, landmarks (8, 2) float32 px, visible (8,) uint8, in_picture (8,) uint8,
+            sample)``.
+        """
+        sample = load_sample(self.annotations[index], with_depth=False)
+        w, h = self.input_size
+        image, lms, _ = crop_and_resize(sample, self.input_size, self.bbox_enlarge)
+        visible = sample.visible.copy()
+        in_picture = sample.in_picture.copy()
+        if self.augment is not None:
+            if hasattr(self.augment, "set_random_seed"):
+                self.augment.set_random_seed(item_seed(self.seed, self.epoch, index))
+            out = self.augment(image=image, keypoints=lms, bboxes=np.array([[0, 0, w, h]], np.float32))
+            image = out["image"]
+            lms = np.asarray(out["keypoints"], np.float32).reshape(-1, 2)[:, :2]
+            if lms.shape[0] != len(visible):
+                raise DataError(sample.source, f"augmentation returned {lms.shape[0]} keypoints, expected 8")
+            ah, aw = image.shape[:2]
+            if (aw, ah) != (w, h):  # e.g. a rotation that enlarged the canvas
+                lms = (lms + 0.5) * np.array([w / aw, h / ah], np.float32) - 0.5
+                image = cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA)
+        inside = (lms[:, 0] >= 0) & (lms[:, 0] <= w - 1) & (lms[:, 1] >= 0) & (lms[:, 1] <= h - 1)
+        visible = (visible.astype(bool) & inside).astype(np.uint8)
+        in_picture = (in_picture.astype(bool) & inside).astype(np.uint8)
+        return image, lms.astype(np.float32), visible, in_picture, sample
+
+    def _load(self, index: int) -> dict[str, Any]:
+        image, lms, visible, in_picture, sample = self.prepare(index)
+        tensor = torch.from_numpy(((image.astype(np.float32) - self._mean) / self._std).transpose(2, 0, 1).copy())
+        item: dict[str, Any] = {
+            "image": tensor,
+            "heatmaps": torch.from_numpy(self.codec.encode(lms, visible)),
+            "landmarks": torch.from_numpy(lms),
+            "visible": torch.from_numpy(visible.astype(np.float32)),
+            "in_picture": torch.from_numpy(in_picture.astype(np.float32)),
+            "category": torch.tensor(sample.category, dtype=torch.long),
+            "index": index,
+        }
+        if sample.attributes is not None:
+            # DeepFashion: 1 present -> 1, -1 absent -> 0, 0 unknown -> -1 (ignored by the loss).
+            attrs = np.where(sample.attributes > 0, 1, np.where(sample.attributes < 0, 0, -1))
+            item["attributes"] = torch.from_numpy(attrs.astype(np.int64))
+        return item
+
+
+def collate_skip(batch: list[dict[str, Any] | None]) -> dict[str, Any]:
+    """Collate, dropping items a ``skip`` dataset marked bad; their messages go to ``batch["skipped"]``."""
+    good = [b for b in batch if b is not None and "skipped" not in b]
+    skipped = [str(b["skipped"]) for b in batch if b is not None and "skipped" in b]
+    out: dict[str, Any] = default_collate(good) if good else {}
+    out["skipped"] = skipped
+    return out
+
+
+def record_skipped(batch: dict[str, Any], report: ProblemReport) -> None:
+    """Add a batch's skipped-sample messages to ``report``."""
+    for msg in batch.get("skipped", []):
+        where, _, problem = msg.partition(": ")
+        report.error(where, problem)

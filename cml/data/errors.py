@@ -1,0 +1,85 @@
+"""Clear errors for bad input, and the report that counts skipped samples and repairs."""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+OnError = Literal["raise", "skip"]
+
+
+class DataError(ValueError):
+    """A bad sample or annotation, with the file (and line) it came from.
+
+    Args:
+        path: the offending file.
+        problem: what is wrong, in words.
+        line: 1-based line number in ``path`` where applicable.
+    """
+
+    def __init__(self, path: str | Path, problem: str, line: int | None = None) -> None:
+        self.path = str(path)
+        self.line = line
+        self.problem = problem
+        where = f"{self.path}:{line}" if line is not None else self.path
+        super().__init__(f"{where}: {problem}")
+
+    @property
+    def where(self) -> str:
+        return f"{self.path}:{self.line}" if self.line is not None else self.path
+
+
+@dataclass
+class Problem:
+    where: str
+    problem: str
+    severity: Literal["error", "warning"]
+
+
+@dataclass
+class ProblemReport:
+    """Collects skipped (bad) samples and repaired defects; printed at the end of a run."""
+
+    problems: list[Problem] = field(default_factory=list)
+
+    def error(self, err: DataError | str, problem: str | None = None) -> None:
+        if isinstance(err, DataError):
+            self.problems.append(Problem(err.where, err.problem, "error"))
+        else:
+            self.problems.append(Problem(err, problem or "", "error"))
+
+    def warn(self, where: str, problem: str) -> None:
+        self.problems.append(Problem(where, problem, "warning"))
+
+    def extend(self, other: ProblemReport) -> None:
+        self.problems.extend(other.problems)
+
+    @property
+    def errors(self) -> list[Problem]:
+        return [p for p in self.problems if p.severity == "error"]
+
+    @property
+    def warnings(self) -> list[Problem]:
+        return [p for p in self.problems if p.severity == "warning"]
+
+    def summary(self, max_lines: int = 20) -> str:
+        """Human-readable summary: every error (up to ``max_lines``) and warning counts per kind."""
+        lines = [f"{len(self.errors)} bad sample(s), {len(self.warnings)} repaired defect(s)"]
+        for p in self.errors[:max_lines]:
+            lines.append(f"  ERROR {p.where}: {p.problem}")
+        if len(self.errors) > max_lines:
+            lines.append(f"  ... and {len(self.errors) - max_lines} more errors")
+        kinds = Counter(p.problem.split(":")[0] for p in self.warnings)
+        for kind, n in kinds.most_common():
+            lines.append(f"  repaired x{n}: {kind}")
+        return "\n".join(lines)
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "bad": len(self.errors),
+            "repaired": len(self.warnings),
+            "errors": [{"where": p.where, "problem": p.problem} for p in self.errors],
+            "repairs": dict(Counter(p.problem.split(":")[0] for p in self.warnings)),
+        }

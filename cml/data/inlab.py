@@ -1,0 +1,167 @@
+"""Reader for In-Lab style CSV annotations (``info.csv``), the format of the In-Lab robot set and of ``cml-synth``.
+
+Columns: ``image_name, x_1, y_1, x_2, y_2`` (bbox px), ``evaluation_status``, ``category_label`` (0-based
+DeepFashion-50 index written as a float; -1 for no category), ``category_name``, ``category_type``,
+``lm_{lc,rc,ls,rs,lw,rw,lh,rh}_{x,y}``, ``lm_*_vis``, ``lm_*_in_pic``, ``attr_0..attr_999``. Images are looked up in
+``images/`` beside the CSV, then in the CSV's own folder. Optional ``depth/<stem>.png`` (uint16 mm) and
+``masks/<stem>.png`` beside the CSV are picked up when present.
+
+Left/right: the published In-Lab set labels the *wearer's* left (on the image's right for a garment facing the
+camera); our schema uses DeepFashion's image-left. ``left_right`` must be given explicitly:
+``"wearer"`` swaps left and right through :data:`~cml.data.tables.FLIP_INDICES` while reading, ``"image"`` keeps them
+(``cml-synth`` writes image-left and says so in its ``manifest.json``).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from cml.data.errors import DataError, OnError, ProblemReport
+from cml.data.schema import Annotation, check_annotation, empty_landmarks
+from cml.data.tables import FLIP_INDICES, LANDMARK_KEYS, NO_CATEGORY, category_index
+
+LeftRight = Literal["wearer", "image"]
+REQUIRED = ["image_name", "x_1", "y_1", "x_2", "y_2", "category_label"] + [
+    f"lm_{k}_{c}" for k in LANDMARK_KEYS for c in ("x", "y", "vis")
+]
+
+
+def read_inlab(
+    csv_path: str | Path,
+    *,
+    left_right: LeftRight,
+    split: str | None = None,
+    report: ProblemReport | None = None,
+    on_error: OnError = "raise",
+) -> list[Annotation]:
+    """Parse an In-Lab style ``info.csv``.
+
+    Args:
+        csv_path: the CSV file (or a folder holding ``info.csv``).
+        left_right: ``"wearer"`` for the published In-Lab set (swap to our image-left convention), ``"image"`` for
+            files already in our convention (``cml-synth`` output).
+        split: keep only rows whose ``evaluation_status`` equals this.
+        report: collects skipped rows and repairs.
+        on_error: ``"raise"`` or ``"skip"`` (record in ``report``).
+
+    Raises:
+        DataError: naming the CSV and line for a missing column, unparsable value, NaN, unknown category, missing image.
+    """
+    path = Path(csv_path)
+    if path.is_dir():
+        path = path / "info.csv"
+    if left_right not in ("wearer", "image"):
+        raise ValueError(f"left_right must be 'wearer' or 'image', got {left_right!r}")
+    if not path.is_file():
+        raise DataError(path, "annotation CSV not found")
+    folder = path.parent
+    image_dirs = [folder / "images", folder]
+    out: list[Annotation] = []
+    with path.open(newline="", encoding="utf-8") as f:
+        reader = csv.DictReader(f)
+        fields = reader.fieldnames or []
+        missing = [c for c in REQUIRED if c not in fields]
+        if missing:
+            raise DataError(path, f"missing column(s) {missing[:6]}{'...' if len(missing) > 6 else ''}", 1)
+        has_inpic = all(f"lm_{k}_in_pic" in fields for k in LANDMARK_KEYS)
+        attr_cols = [c for c in fields if c.startswith("attr_")]
+        for row in reader:
+            line = reader.line_num
+            try:
+                out_ann = _parse_row(row, path, line, image_dirs, has_inpic, attr_cols, left_right)
+                if split is not None and out_ann.split != split:
+                    continue
+                out.append(check_annotation(out_ann, report))
+            except DataError as e:
+                if on_error == "raise":
+                    raise
+                if report is not None:
+                    report.error(e)
+    return out
+
+
+def _parse_row(
+    row: dict[str, str | None],
+    path: Path,
+    line: int,
+    image_dirs: list[Path],
+    has_inpic: bool,
+    attr_cols: list[str],
+    left_right: LeftRight,
+) -> Annotation:
+    def num(col: str) -> float:
+        raw = row.get(col)
+        if raw is None or raw == "":
+            raise DataError(path, f"empty or missing value in column {col} (truncated row?)", line)
+        try:
+            v = float(raw)
+        except ValueError as e:
+            raise DataError(path, f"column {col}: not a number ({raw!r})", line) from e
+        if math.isnan(v) or math.isinf(v):
+            raise DataError(path, f"column {col}: value is {raw}", line)
+        return v
+
+    name = (row.get("image_name") or "").strip()
+    if not name:
+        raise DataError(path, "empty image_name", line)
+    image_path = next((d / name for d in image_dirs if (d / name).is_file()), None)
+    if image_path is None:
+        raise DataError(path, f"image {name!r} not found in {image_dirs[0]} or {image_dirs[1]}", line)
+    bbox = np.array([num("x_1"), num("y_1"), num("x_2"), num("y_2")], np.float32)
+    label = num("category_label")
+    if label != int(label):
+        raise DataError(path, f"category_label must be a whole number, got {label}", line)
+    category = int(label)
+    cname = (row.get("category_name") or "").strip()
+    if category != NO_CATEGORY and cname:
+        try:
+            named = category_index(cname)
+        except KeyError as e:
+            raise DataError(path, f"unknown category_name {cname!r}", line) from e
+        if named != category:
+            raise DataError(path, f"category_label {category} disagrees with category_name {cname!r}", line)
+    lms, vis, inpic = empty_landmarks()
+    for i, k in enumerate(LANDMARK_KEYS):
+        vis[i] = num(f"lm_{k}_vis") > 0
+        inpic[i] = (num(f"lm_{k}_in_pic") > 0) if has_inpic else vis[i]
+        x, y = row.get(f"lm_{k}_x"), row.get(f"lm_{k}_y")
+        if inpic[i]:
+            lms[i] = (num(f"lm_{k}_x"), num(f"lm_{k}_y"))
+        elif x not in (None, "") and y not in (None, ""):
+            # placeholder coordinates on absent landmarks are kept here and zeroed (and counted) by check_annotation
+            try:
+                lms[i] = (float(x), float(y))
+            except ValueError:
+                lms[i] = 0.0
+            if not np.all(np.isfinite(lms[i])):
+                lms[i] = 0.0
+    if left_right == "wearer":
+        flip = list(FLIP_INDICES)
+        lms, vis, inpic = lms[flip], vis[flip], inpic[flip]
+    attributes = None
+    if attr_cols:
+        attributes = np.array([int(num(c)) for c in attr_cols], np.int8)
+    stem = Path(name).stem
+    depth = image_dirs[0].parent / "depth" / f"{stem}.png"
+    mask = image_dirs[0].parent / "masks" / f"{stem}.png"
+    meta: dict[str, object] = {"left_right_source": left_right}
+    if mask.is_file():
+        meta["mask_path"] = str(mask)
+    return Annotation(
+        image_path=image_path,
+        landmarks=lms,
+        visible=vis,
+        in_picture=inpic,
+        bbox=bbox,
+        category=category,
+        attributes=attributes,
+        depth_path=depth if depth.is_file() else None,
+        source=f"{path}:{line}",
+        split=(row.get("evaluation_status") or "").strip(),
+        meta=meta,
+    )
