@@ -13,7 +13,9 @@ from cml.data.schema import load_sample
 from cml.data.tables import category_name
 
 
-def check_dataset(root: str, *, format: str = "auto", left_right: str | None = None) -> tuple[int, Counter, ProblemReport]:
+def check_dataset(
+    root: str, *, format: str = "auto", left_right: str | None = None
+) -> tuple[int, Counter, ProblemReport]:
     """Read every annotation and every image of a dataset.
 
     Returns:

@@ -109,8 +109,9 @@ class HeatmapCodec:
 
         The integer peak is refined by one Newton step on the log-heatmap over its 3×3 neighbourhood (exact for a
         Gaussian, also at the border); where the log surface is not concave there (flat or noisy maps) the raw values
-        are used, and a refinement is kept only if it stays within one pixel of the integer peak. The covariance is the second moment of the non-negative heatmap mass in a
-        ``(2r+1)²`` window around the peak, taken about the refined position.
+        are used, and a refinement is kept only if it stays within one pixel of the integer peak. The covariance
+        is the second moment of the non-negative heatmap mass in a ``(2r+1)²`` window around the peak, taken about
+        the refined position.
 
         Args:
             heatmaps: (..., K, H, W) float array.
