@@ -1,0 +1,6 @@
+"""Garment world in MuJoCo: procedural garments, flex-cloth physics, a pick-and-place robot, rendering with
+landmark ground truth, and the ``cml-synth`` dataset generator.
+
+Importing this package needs numpy and scipy only; the MuJoCo-backed modules (:mod:`.world`, :mod:`.scene`,
+:mod:`.render`, :mod:`.synth`) import ``mujoco`` themselves.
+"""
