@@ -7,4 +7,11 @@
 from cml.models.losses import LandmarkCategoryLoss
 from cml.models.network import IMAGENET_MEAN, IMAGENET_STD, MODEL_CONFIGS, LandmarkCategoryNet, build_model
 
-__all__ = ["IMAGENET_MEAN", "IMAGENET_STD", "MODEL_CONFIGS", "LandmarkCategoryLoss", "LandmarkCategoryNet", "build_model"]
+__all__ = [
+    "IMAGENET_MEAN",
+    "IMAGENET_STD",
+    "MODEL_CONFIGS",
+    "LandmarkCategoryLoss",
+    "LandmarkCategoryNet",
+    "build_model",
+]

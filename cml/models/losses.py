@@ -83,7 +83,9 @@ class LandmarkCategoryLoss(nn.Module):
         if vis.shape != pred_hm.shape[:2]:
             raise ValueError(f"targets['visible'] must be {tuple(pred_hm.shape[:2])}, got {tuple(vis.shape)}")
         if cat.shape != logits.shape[:1] or cat.dtype != torch.long:
-            raise ValueError(f"targets['category'] must be ({logits.shape[0]},) long, got {tuple(cat.shape)} {cat.dtype}")
+            raise ValueError(
+                f"targets['category'] must be ({logits.shape[0]},) long, got {tuple(cat.shape)} {cat.dtype}"
+            )
 
         heat = masked_heatmap_mse(pred_hm, hm.to(pred_hm.dtype), vis)
         labelled = cat != IGNORE

@@ -124,7 +124,8 @@ class LandmarkCategoryNet(nn.Module):
         # Start with near-zero heatmaps and a neutral attention (tanh(0) = 0, so F is passed on unchanged).
         nn.init.normal_(self.landmark_branch.to_heatmaps.weight, 0.0, 1e-3)
         nn.init.zeros_(self.attention.combine.weight)
-        nn.init.zeros_(self.attention.combine.bias)
+        if self.attention.combine.bias is not None:
+            nn.init.zeros_(self.attention.combine.bias)
 
     # -- parts and stages ------------------------------------------------------------------------------------------
     def parts(self) -> dict[str, nn.Module]:

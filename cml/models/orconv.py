@@ -203,8 +203,9 @@ class ORConv2d(nn.Module):
         )
         with torch.no_grad():
             conv.weight.copy_(self.filter_bank())
-            if self.bias is not None:
-                conv.bias.copy_(self.expanded_bias())  # type: ignore[union-attr]
+            bias = self.expanded_bias()
+            if bias is not None and conv.bias is not None:
+                conv.bias.copy_(bias)
         return conv.to(self.weight.device, self.weight.dtype)
 
     def extra_repr(self) -> str:
