@@ -199,14 +199,21 @@ class ORConv2d(nn.Module):
         """An ordinary :class:`torch.nn.Conv2d` holding the current bank (same outputs; for export/inference)."""
         k = self.kernel_size
         conv = nn.Conv2d(
-            self.in_channels, self.out_channels, k, stride=self.stride, padding=self.padding, bias=self.bias is not None
+            self.in_channels,
+            self.out_channels,
+            k,
+            stride=self.stride,
+            padding=self.padding,
+            bias=self.bias is not None,
+            device=self.weight.device,
+            dtype=self.weight.dtype,
         )
         with torch.no_grad():
             conv.weight.copy_(self.filter_bank())
             bias = self.expanded_bias()
             if bias is not None and conv.bias is not None:
                 conv.bias.copy_(bias)
-        return conv.to(self.weight.device, self.weight.dtype)
+        return conv
 
     def extra_repr(self) -> str:
         return (
@@ -243,11 +250,13 @@ class ORBatchNorm2d(nn.Module):
     def to_batchnorm2d(self) -> nn.BatchNorm2d:
         """An ordinary ``BatchNorm2d(G·N)`` equal to this layer in eval mode (statistics repeated per orientation)."""
         n, src = self.orientations, self.bn
-        bn = nn.BatchNorm2d(self.groups * n, eps=src.eps, momentum=src.momentum)
+        bn = nn.BatchNorm2d(
+            self.groups * n, eps=src.eps, momentum=src.momentum, device=src.weight.device, dtype=src.weight.dtype
+        )
         with torch.no_grad():
             for name in ("weight", "bias", "running_mean", "running_var"):
                 getattr(bn, name).copy_(getattr(src, name).repeat_interleave(n))
-        return bn.to(src.weight.device, src.weight.dtype).eval()
+        return bn.eval()
 
     def extra_repr(self) -> str:
         return f"groups={self.groups}, orientations={self.orientations}"
