@@ -88,22 +88,20 @@ class SqueezeExcitation(nn.Module):
         return torch.sigmoid(self.fc2(torch.relu(self.fc1(s))))
 
 
-def landmark_attention(heatmaps: Tensor, size: tuple[int, int]) -> Tensor:
+def landmark_attention(heatmaps: Tensor, stride: int) -> Tensor:
     """Max over the landmark heatmaps, resized to the feature grid.
 
     Args:
         heatmaps: (B, K, H, W) at input resolution.
-        size: ``(h, w)`` feature grid; ``H`` and ``W`` must be integer multiples of it.
+        stride: ``H / h`` of the feature grid ``(h, w)`` (8 for conv4 features); a Python constant so that the
+            exported graph has a static pooling kernel.
 
     Returns:
-        (B, 1, h, w): area (mean) resize of ``max_k heatmaps[:, k]`` (exactly ``cv2.INTER_AREA`` for an integer ratio).
+        (B, 1, H/stride, W/stride): area (mean) resize of ``max_k heatmaps[:, k]`` (what ``cv2.INTER_AREA`` gives
+        for an integer ratio).
     """
-    h, w = size
-    if heatmaps.shape[-2] % h or heatmaps.shape[-1] % w:
-        raise ValueError(f"heatmap size {tuple(heatmaps.shape[-2:])} is not a multiple of the feature size {size}")
     peak = heatmaps.amax(dim=1, keepdim=True)
-    sy, sx = heatmaps.shape[-2] // h, heatmaps.shape[-1] // w
-    return nn.functional.avg_pool2d(peak, kernel_size=(sy, sx), stride=(sy, sx))
+    return nn.functional.avg_pool2d(peak, kernel_size=stride, stride=stride)
 
 
 class AttentionBranch(nn.Module):
@@ -112,17 +110,26 @@ class AttentionBranch(nn.Module):
 
     Args:
         channels: ``C``.
+        heatmap_stride: input-resolution heatmaps per feature cell (8 for conv4 features).
         width_mult: scales the U-Net widths.
         batch_norm: batch norm inside the U-Net.
     """
 
-    def __init__(self, channels: int, *, width_mult: float = 1.0, batch_norm: bool = True) -> None:
+    def __init__(
+        self, channels: int, *, heatmap_stride: int = 8, width_mult: float = 1.0, batch_norm: bool = True
+    ) -> None:
         super().__init__()
+        self.heatmap_stride = int(heatmap_stride)
         self.unet = CategoryUNet(channels, width_mult=width_mult, batch_norm=batch_norm)
         self.se = SqueezeExcitation(channels)
         self.combine = nn.Conv2d(channels, channels, 1)
 
     def forward(self, features: Tensor, heatmaps: Tensor) -> Tensor:
-        lm = landmark_attention(heatmaps, (features.shape[-2], features.shape[-1]))
+        lm = landmark_attention(heatmaps, self.heatmap_stride)
+        if lm.shape[-2:] != features.shape[-2:]:
+            raise ValueError(
+                f"heatmaps {tuple(heatmaps.shape[-2:])} are not {self.heatmap_stride}x the features "
+                f"{tuple(features.shape[-2:])}"
+            )
         a = torch.tanh(self.combine((self.unet(features) + lm) * self.se(features)))
         return (1.0 + a) * features

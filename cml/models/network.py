@@ -96,7 +96,9 @@ class LandmarkCategoryNet(nn.Module):
         )
         c4 = self.backbone.out_channels
         self.landmark_branch = LandmarkBranch(c4, width_mult=width_mult, batch_norm=batch_norm)
-        self.attention = AttentionBranch(c4, width_mult=width_mult, batch_norm=batch_norm)
+        self.attention = AttentionBranch(
+            c4, heatmap_stride=self.landmark_branch.upsampling, width_mult=width_mult, batch_norm=batch_norm
+        )
         self.head = CategoryAttributeHead(
             c4,
             pool5_size=input_size // INPUT_MULTIPLE,

@@ -1,0 +1,186 @@
+"""Robot-side landmark + category detection with onnxruntime (no torch import).
+
+The runner reads the preprocessing contract that :func:`cml.train.export.export_onnx` writes into the model's
+``metadata_props`` (input size, mean/std, landmark order, category names), so a model file is self-describing.
+Heatmaps are decoded by :class:`cml.data.codec.HeatmapCodec` (the one decoder of the project); the largest
+eigenvalue of each landmark's covariance is the policy's uncertainty.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import onnxruntime as ort
+
+from cml.data.codec import HeatmapCodec
+
+REQUIRED_KEYS: tuple[str, ...] = (
+    "cml.input_size",
+    "cml.mean",
+    "cml.std",
+    "cml.landmark_names",
+    "cml.category_names",
+    "cml.outputs",
+)
+
+
+@dataclass(frozen=True)
+class Detection:
+    """Landmarks and category of one garment, in the pixel frame of the image passed to ``detect``.
+
+    Attributes:
+        landmarks: (K, 2) float32 ``(x, y)`` pixels (pixel-centre convention) in the original image.
+        confidence: (K,) float32 heatmap peak value.
+        covariance: (K, 2, 2) float32 px² in the original image.
+        uncertainty: (K,) float32 largest covariance eigenvalue, px² (the stretching policy's uncertainty).
+        category_probs: (C,) float32 softmax of the category logits.
+        category: index of the most probable category.
+        category_name: its name from the model's metadata.
+        landmark_names: the K names, in the order of the rows above.
+        attribute_probs: (A,) float32 probability that each attribute is present, or ``None``.
+        bbox: (4,) float32 ``(x1, y1, x2, y2)`` edge coordinates of the region that was fed to the network.
+    """
+
+    landmarks: np.ndarray
+    confidence: np.ndarray
+    covariance: np.ndarray
+    uncertainty: np.ndarray
+    category_probs: np.ndarray
+    category: int
+    category_name: str
+    landmark_names: tuple[str, ...]
+    attribute_probs: np.ndarray | None
+    bbox: np.ndarray
+
+
+def softmax(logits: np.ndarray, axis: int = -1) -> np.ndarray:
+    """Numerically stable softmax along ``axis`` (float32)."""
+    z = logits.astype(np.float64) - logits.max(axis=axis, keepdims=True)
+    e = np.exp(z)
+    return (e / e.sum(axis=axis, keepdims=True)).astype(np.float32)
+
+
+class OnnxLandmarkDetector:
+    """Run an exported landmark + category model with onnxruntime.
+
+    Args:
+        path: the ``.onnx`` file (its external ``.data`` file, if any, beside it).
+        providers: onnxruntime execution providers (default: CPU).
+        intra_op_threads: onnxruntime intra-op threads (0 = onnxruntime's default).
+
+    Raises:
+        ValueError: naming the file when it is missing or lacks the ``cml.*`` contract metadata.
+    """
+
+    def __init__(
+        self, path: str | Path, *, providers: list[str] | None = None, intra_op_threads: int = 0
+    ) -> None:
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise ValueError(f"{self.path}: ONNX model not found")
+        options = ort.SessionOptions()
+        options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        if intra_op_threads:
+            options.intra_op_num_threads = int(intra_op_threads)
+        self.session = ort.InferenceSession(
+            str(self.path), sess_options=options, providers=providers or ["CPUExecutionProvider"]
+        )
+        meta = dict(self.session.get_modelmeta().custom_metadata_map)
+        missing = [k for k in REQUIRED_KEYS if k not in meta]
+        if missing:
+            raise ValueError(f"{self.path}: not a cml export, metadata lacks {missing} (re-export with cml-export)")
+        self.metadata = meta
+        self.input_size = int(meta["cml.input_size"])
+        self.mean = np.asarray(json.loads(meta["cml.mean"]), np.float32)
+        self.std = np.asarray(json.loads(meta["cml.std"]), np.float32)
+        self.landmark_names: tuple[str, ...] = tuple(json.loads(meta["cml.landmark_names"]))
+        self.category_names: tuple[str, ...] = tuple(json.loads(meta["cml.category_names"]))
+        self.output_names: list[str] = list(json.loads(meta["cml.outputs"]))
+        self.input_name = self.session.get_inputs()[0].name
+        self.model_name = meta.get("cml.model_name", "")
+        size = (self.input_size, self.input_size)
+        self.codec = HeatmapCodec(input_size=size, heatmap_size=size)
+
+    # -- preprocessing ---------------------------------------------------------------------------------------------
+    def preprocess(self, image_rgb: np.ndarray, bbox: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``image (H, W, 3) uint8`` RGB -> ``(input (3, S, S) float32, region (4,) float64 x1 y1 x2 y2)``.
+
+        The region is the bbox rounded outwards to whole pixels and clipped to the image (the whole image when
+        ``bbox`` is ``None``); it is resized to ``S × S`` as the metadata's ``cml.preprocess`` states.
+
+        Raises:
+            ValueError: for an image that is not (H, W, 3) uint8, or a bbox that is empty inside the image.
+        """
+        if image_rgb.ndim != 3 or image_rgb.shape[2] != 3 or image_rgb.dtype != np.uint8:
+            raise ValueError(f"detect: image must be (H, W, 3) uint8 RGB, got {image_rgb.shape} {image_rgb.dtype}")
+        h, w = image_rgb.shape[:2]
+        if bbox is None:
+            x1, y1, x2, y2 = 0, 0, w, h
+        else:
+            b = np.asarray(bbox, np.float64).reshape(-1)
+            if b.shape != (4,) or not np.all(np.isfinite(b)):
+                raise ValueError(f"detect: bbox must be 4 finite numbers (x1, y1, x2, y2), got {bbox}")
+            x1, y1 = max(0, math.floor(b[0])), max(0, math.floor(b[1]))
+            x2, y2 = min(w, math.ceil(b[2])), min(h, math.ceil(b[3]))
+            if x2 <= x1 or y2 <= y1:
+                raise ValueError(f"detect: bbox {b.tolist()} is empty inside the {w}x{h} image")
+        crop = image_rgb[y1:y2, x1:x2]
+        s = self.input_size
+        if crop.shape[:2] != (s, s):
+            shrink = crop.shape[0] * crop.shape[1] > s * s
+            crop = cv2.resize(crop, (s, s), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+        x = (crop.astype(np.float32) / 255.0 - self.mean) / self.std
+        return np.ascontiguousarray(x.transpose(2, 0, 1)), np.array([x1, y1, x2, y2], np.float64)
+
+    # -- inference -------------------------------------------------------------------------------------------------
+    def run(self, batch: np.ndarray) -> dict[str, np.ndarray]:
+        """Raw outputs for a preprocessed ``batch (B, 3, S, S) float32``: ``{"heatmaps" (B, K, S, S),
+        "category_logits" (B, C)[, "attribute_logits" (B, A, 2)]}``."""
+        batch = np.asarray(batch)
+        s = self.input_size
+        if batch.ndim != 4 or batch.shape[1:] != (3, s, s):
+            raise ValueError(f"run: batch must be (B, 3, {s}, {s}) float32, got {batch.shape}")
+        outs = self.session.run(self.output_names, {self.input_name: batch.astype(np.float32, copy=False)})
+        return dict(zip(self.output_names, outs, strict=True))
+
+    def detect(self, image_rgb: np.ndarray, bbox: np.ndarray | None = None) -> Detection:
+        """Landmarks, their uncertainty and the category of the garment in ``image_rgb (H, W, 3) uint8``.
+
+        Args:
+            image_rgb: the whole camera image, or an already cropped garment (``bbox=None``).
+            bbox: optional ``(x1, y1, x2, y2)`` garment box in ``image_rgb`` pixels (edge coordinates).
+
+        Returns:
+            :class:`Detection` in the pixel frame of ``image_rgb``.
+        """
+        x, region = self.preprocess(image_rgb, bbox)
+        out = self.run(x[None])
+        decoded = self.codec.decode(out["heatmaps"][0])
+        x1, y1, x2, y2 = region
+        scale = np.array([(x2 - x1) / self.input_size, (y2 - y1) / self.input_size], np.float64)
+        # pixel-centre convention: network pixel j covers original [x1 + j·s, x1 + (j+1)·s)
+        landmarks = (decoded.positions.astype(np.float64) + 0.5) * scale - 0.5 + np.array([x1, y1])
+        covariance = decoded.covariance.astype(np.float64) * np.outer(scale, scale)[None]
+        uncertainty = np.linalg.eigvalsh(covariance)[:, -1]
+        probs = softmax(out["category_logits"][0])
+        category = int(np.argmax(probs))
+        attribute_probs = None
+        if "attribute_logits" in out:
+            attribute_probs = softmax(out["attribute_logits"][0], axis=-1)[:, 1]
+        return Detection(
+            landmarks=landmarks.astype(np.float32),
+            confidence=decoded.confidence.astype(np.float32),
+            covariance=covariance.astype(np.float32),
+            uncertainty=uncertainty.astype(np.float32),
+            category_probs=probs,
+            category=category,
+            category_name=self.category_names[category] if category < len(self.category_names) else str(category),
+            landmark_names=self.landmark_names,
+            attribute_probs=attribute_probs,
+            bbox=region.astype(np.float32),
+        )

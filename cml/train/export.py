@@ -1,0 +1,243 @@
+"""ONNX export of the landmark + category network with its preprocessing contract (``cml-export``).
+
+The exported graph takes ``image (batch, 3, S, S) float32`` (RGB, ``/255``, ImageNet mean/std) and returns
+``heatmaps (batch, 8, S, S)``, ``category_logits (batch, C)`` and, when the model has attributes,
+``attribute_logits (batch, A, 2)``. The batch dimension is dynamic. A-ORConv layers are exported as ordinary
+convolutions holding the rotated filter banks (:func:`cml.models.orconv.to_plain_modules`); S-ORAlign stays a
+data-dependent ``ArgMax`` + ``GatherElements``.
+
+The contract lives in the model's ``metadata_props`` (all values strings, lists as JSON), read back by
+:class:`cml.robot.perception.OnnxLandmarkDetector`:
+
+``cml.contract_version``, ``cml.model_name``, ``cml.model_config`` (JSON), ``cml.input_size`` (square side px),
+``cml.mean`` / ``cml.std`` (JSON, RGB on [0, 1]), ``cml.pixel_scale`` (``1/255``), ``cml.preprocess`` (in words),
+``cml.landmark_names`` (JSON, :data:`cml.data.tables.LANDMARK_NAMES`), ``cml.category_names`` (JSON),
+``cml.num_attributes``, ``cml.outputs`` (JSON), ``cml.weights`` (``inside`` or ``external:<file>``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import warnings
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, Final
+
+import onnx
+import torch
+from torch import Tensor, nn
+
+from cml.data.tables import CATEGORY_NAMES, LANDMARK_NAMES, NUM_CATEGORIES
+from cml.models.network import IMAGENET_MEAN, IMAGENET_STD, MODEL_CONFIGS, LandmarkCategoryNet, build_model
+from cml.models.orconv import to_plain_modules
+
+CONTRACT_VERSION: Final[str] = "1"
+INPUT_NAME: Final[str] = "image"
+DEFAULT_OPSET: Final[int] = 17
+PREPROCESS: Final[str] = (
+    "crop the garment bounding box (or take the whole image), resize it to input_size x input_size without keeping "
+    "the aspect ratio (cv2 INTER_AREA when shrinking, INTER_LINEAR when enlarging; pixel-centre convention), RGB, "
+    "scale by 1/255, subtract mean and divide by std per channel, NCHW float32"
+)
+
+
+class _TupleOutputs(nn.Module):
+    """Wraps the network so the exported graph has a fixed, named output order."""
+
+    def __init__(self, model: nn.Module, names: Sequence[str]) -> None:
+        super().__init__()
+        self.model = model
+        self.names = tuple(names)
+
+    def forward(self, image: Tensor) -> tuple[Tensor, ...]:
+        out = self.model(image)
+        return tuple(out[n] for n in self.names)
+
+
+def output_names(model: LandmarkCategoryNet) -> list[str]:
+    """Output names in graph order: heatmaps, category_logits[, attribute_logits]."""
+    names = ["heatmaps", "category_logits"]
+    if model.head.num_attributes > 0:
+        names.append("attribute_logits")
+    return names
+
+
+def contract_metadata(model: LandmarkCategoryNet, input_size: int) -> dict[str, str]:
+    """The preprocessing/semantics contract written into ``metadata_props`` (see the module docstring)."""
+    num_categories = model.config["num_categories"]
+    categories = (
+        list(CATEGORY_NAMES) if num_categories == NUM_CATEGORIES else [f"class_{i}" for i in range(num_categories)]
+    )
+    return {
+        "cml.contract_version": CONTRACT_VERSION,
+        "cml.model_name": str(model.config.get("name", "custom")),
+        "cml.model_config": json.dumps(model.config, sort_keys=True),
+        "cml.input_size": str(int(input_size)),
+        "cml.mean": json.dumps(list(IMAGENET_MEAN)),
+        "cml.std": json.dumps(list(IMAGENET_STD)),
+        "cml.pixel_scale": "1/255",
+        "cml.preprocess": PREPROCESS,
+        "cml.landmark_names": json.dumps(list(LANDMARK_NAMES)),
+        "cml.category_names": json.dumps(categories),
+        "cml.num_attributes": str(model.head.num_attributes),
+        "cml.outputs": json.dumps(output_names(model)),
+    }
+
+
+def export_onnx(
+    model: LandmarkCategoryNet,
+    path: str | Path,
+    *,
+    input_size: int,
+    external_data: bool = False,
+    metadata: Mapping[str, str] | None = None,
+    opset: int = DEFAULT_OPSET,
+) -> Path:
+    """Export ``model`` to ONNX with dynamic batch and the preprocessing contract; runs the full ONNX check.
+
+    Args:
+        model: the network (left unchanged: a plain-module copy in eval mode on CPU is exported).
+        path: the ``.onnx`` file to write (its folder is created).
+        input_size: square input side in pixels (a multiple of 32).
+        external_data: store the weights beside the graph in ``<path>.data`` instead of inside it.
+        metadata: extra ``metadata_props`` (string values); they override the contract's keys of the same name
+            (e.g. ``cml.category_names`` for a dataset with its own classes).
+        opset: ONNX opset.
+
+    Returns:
+        The written path.
+
+    Raises:
+        ValueError: for an input size that is not a positive multiple of 32, or a non-string metadata value.
+    """
+    if input_size < 32 or input_size % 32:
+        raise ValueError(f"export_onnx: input_size must be a positive multiple of 32, got {input_size}")
+    extra = dict(metadata or {})
+    for key, value in extra.items():
+        if not isinstance(key, str) or not isinstance(value, str):
+            raise ValueError(f"export_onnx: metadata must map str to str, got {key!r}: {type(value).__name__}")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    names = output_names(model)
+    plain = to_plain_modules(model).cpu().float()
+    wrapper = _TupleOutputs(plain, names).eval()
+    dummy = torch.zeros(1, 3, input_size, input_size)
+    dynamic = {n: {0: "batch"} for n in [INPUT_NAME, *names]}
+    with tempfile.TemporaryDirectory() as tmp:
+        raw = Path(tmp) / "raw.onnx"
+        with torch.no_grad(), warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the TorchScript exporter's deprecation notice
+            torch.onnx.export(
+                wrapper,
+                (dummy,),
+                str(raw),
+                dynamo=False,
+                input_names=[INPUT_NAME],
+                output_names=names,
+                dynamic_axes=dynamic,
+                opset_version=opset,
+                do_constant_folding=True,
+            )
+        proto = onnx.load(str(raw))
+    props = contract_metadata(model, input_size)
+    data_name = path.name + ".data"
+    props["cml.weights"] = f"external:{data_name}" if external_data else "inside"
+    props.update(extra)
+    del proto.metadata_props[:]
+    for key, value in props.items():
+        entry = proto.metadata_props.add()
+        entry.key, entry.value = key, value
+    proto.doc_string = "cml landmark + category network; preprocessing contract in metadata_props (cml.*)"
+    data_path = path.parent / data_name
+    if data_path.exists():
+        data_path.unlink()  # onnx appends to an existing external-data file
+    if external_data:
+        onnx.save_model(
+            proto, str(path), save_as_external_data=True, all_tensors_to_one_file=True, location=data_name
+        )
+    else:
+        onnx.save_model(proto, str(path))
+    onnx.checker.check_model(str(path), full_check=True)
+    return path
+
+
+def load_checkpoint_model(path: str | Path) -> tuple[LandmarkCategoryNet, dict[str, Any]]:
+    """Rebuild the network from a training checkpoint.
+
+    The checkpoint is a dict with ``"model"`` (state dict; ``module.`` / ``_orig_mod.`` prefixes are stripped) and
+    ``"config"`` holding at least ``"model"``: the :func:`cml.models.build_model` keyword arguments (a Hydra node;
+    keys starting with ``_`` are ignored).
+
+    Raises:
+        ValueError: naming the file when a key is missing or the weights do not fit the configuration.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"{path}: checkpoint file not found")
+    ckpt = torch.load(str(path), map_location="cpu", weights_only=True)
+    if not isinstance(ckpt, dict) or "model" not in ckpt or "config" not in ckpt:
+        raise ValueError(f"{path}: a checkpoint must be a dict with 'model' (state dict) and 'config'")
+    config = ckpt["config"]
+    model_cfg = config.get("model") if isinstance(config, dict) else None
+    if not isinstance(model_cfg, dict):
+        raise ValueError(f"{path}: checkpoint['config']['model'] (the build_model arguments) is missing")
+    kwargs = {k: v for k, v in model_cfg.items() if not str(k).startswith("_")}
+    model = build_model(**kwargs)
+    state = {}
+    for key, value in ckpt["model"].items():
+        for prefix in ("module.", "_orig_mod."):
+            if key.startswith(prefix):
+                key = key[len(prefix) :]
+        state[key] = value
+    try:
+        model.load_state_dict(state)
+    except RuntimeError as err:
+        raise ValueError(f"{path}: weights do not match the model configuration {kwargs}: {err}") from err
+    return model.eval(), kwargs
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``cml-export``: write an ONNX model from a checkpoint, or from fresh weights of ``--model``."""
+    parser = argparse.ArgumentParser(prog="cml-export", description="Export the landmark + category network to ONNX.")
+    parser.add_argument("--checkpoint", type=Path, default=None, help="training checkpoint (dict: model, config)")
+    parser.add_argument("--model", default="cml_vgg16_orn", choices=sorted(MODEL_CONFIGS), help="without checkpoint")
+    parser.add_argument("--num-categories", type=int, default=NUM_CATEGORIES)
+    parser.add_argument("--num-attributes", type=int, default=0)
+    parser.add_argument("--width-mult", type=float, default=None)
+    parser.add_argument("--input-size", type=int, default=None, help="default: the model's configured size")
+    parser.add_argument("--orientations", type=int, default=None)
+    parser.add_argument("--out", type=Path, default=Path("model.onnx"))
+    parser.add_argument("--opset", type=int, default=DEFAULT_OPSET)
+    parser.add_argument("--external-data", action="store_true", help="weights in <out>.data beside the graph")
+    args = parser.parse_args(argv)
+    extra: dict[str, str] = {}
+    if args.checkpoint is not None:
+        try:
+            model, _ = load_checkpoint_model(args.checkpoint)
+        except ValueError as err:
+            parser.error(str(err))
+        extra["cml.weights_source"] = f"checkpoint:{args.checkpoint.name}"
+        source = f"weights from {args.checkpoint}"
+    else:
+        model = build_model(
+            args.model,
+            num_categories=args.num_categories,
+            num_attributes=args.num_attributes,
+            width_mult=args.width_mult,
+            input_size=args.input_size,
+            orientations=args.orientations,
+        ).eval()
+        extra["cml.weights_source"] = "freshly initialised (no checkpoint)"
+        source = "FRESHLY INITIALISED weights (no --checkpoint given): the outputs are meaningless until trained"
+    size = args.input_size or model.input_size
+    out = export_onnx(model, args.out, input_size=size, external_data=args.external_data, metadata=extra,
+                      opset=args.opset)  # fmt: skip
+    where = f"weights in {out.name}.data beside it" if args.external_data else "weights inside the file"
+    print(f"wrote {out} ({model.config['name']}, input {size}x{size}, {where}); {source}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
