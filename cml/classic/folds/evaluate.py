@@ -1,0 +1,436 @@
+"""Ground-truth evaluation of the fold detectors (``cml-eval-folds``) and their robustness on real captures.
+
+Synthetic benchmark (scenes of :mod:`cml.classic.folds.scenes`, every metric on the table plane, in metres):
+
+- angular error: angle between the detected unfold direction (pick towards place) and the true one (degrees);
+- pick on flap: the pick pixel lies on the material moved by the last fold;
+- place error: distance from the place point to where the picked point belongs, i.e. the pick reflected across
+  the true fold line (millimetres);
+- success: the simulated unfold restores at least 0.9 IoU with the unfolded garment. The simulation reflects
+  the true flap about the perpendicular bisector of pick and place (the line a pick-and-place folds about) when
+  the pick is on the flap; a pick off the flap grasps the lower layer and moves nothing.
+
+Rows: the paper's method, the improved variant, do-nothing (the folded garment as it is), and the paper's method
+with oracle segmentation (true garment mask and flap instead of steps 1-2); the improved variant with the same
+oracle is listed for reference. 95 % confidence intervals: Wilson for proportions, percentile bootstrap for
+medians.
+
+Real captures (when ``cml.paths.shared_data_root()`` holds them): the UC3M textiles and the CTU folded pants,
+depth only (their RGB is not registered to the depth), checked for a pick and a place on the table, drawn into a
+gallery; on the CTU sample the chosen direction is compared with the annotated fold lines.
+
+Usage::
+
+    cml-eval-folds --out outputs/folds --n 30
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from cml.classic.folds.config import FoldConfig, improved_config, paper_config
+from cml.classic.folds.improved import detect_folds_improved
+from cml.classic.folds.pipeline import detect_folds_paper
+from cml.classic.folds.result import FoldDetection, draw_detection
+from cml.classic.folds.scenes import SCENE_TYPES, FoldScene, generate_scene, reflect_raster
+
+SUCCESS_IOU = 0.9
+METHODS: tuple[str, ...] = ("paper", "improved", "do-nothing", "paper+oracle", "improved+oracle")
+
+
+# ----------------------------------------------------------------------------------------------- statistics
+def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """Wilson score interval of a proportion: ``(low, high)`` in [0, 1] (``(nan, nan)`` for ``n == 0``)."""
+    if n == 0:
+        return math.nan, math.nan
+    p = successes / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def bootstrap_median_interval(
+    values: np.ndarray, resamples: int = 2000, level: float = 0.95, seed: int = 0
+) -> tuple[float, float]:
+    """Percentile-bootstrap interval of the median of ``values (N,)`` (NaNs dropped; ``(nan, nan)`` if empty)."""
+    v = np.asarray(values, np.float64)
+    v = v[np.isfinite(v)]
+    if len(v) == 0:
+        return math.nan, math.nan
+    rng = np.random.default_rng(seed)
+    medians = np.median(v[rng.integers(0, len(v), size=(resamples, len(v)))], axis=1)
+    alpha = (1.0 - level) / 2
+    return float(np.quantile(medians, alpha)), float(np.quantile(medians, 1 - alpha))
+
+
+# ------------------------------------------------------------------------------------------------- metrics
+def iou(a: np.ndarray, b: np.ndarray) -> float:
+    """Intersection over union of two boolean masks of one shape (1.0 when both are empty)."""
+    union = int(np.count_nonzero(a | b))
+    return 1.0 if union == 0 else int(np.count_nonzero(a & b)) / union
+
+
+def _on(mask: np.ndarray, p: np.ndarray) -> bool:
+    x, y = int(round(float(p[0]))), int(round(float(p[1])))
+    return 0 <= y < mask.shape[0] and 0 <= x < mask.shape[1] and bool(mask[y, x])
+
+
+def simulate_unfold(scene: FoldScene, pick_px: np.ndarray, place_px: np.ndarray) -> np.ndarray:
+    """Table-raster silhouette after moving ``pick_px`` to ``place_px`` (both image pixels ``(x, y)``).
+
+    A pick on the true flap reflects the whole flap about the perpendicular bisector of pick and place (on the
+    table plane); a pick elsewhere moves nothing. Returns (Hr, Wr) bool.
+    """
+    folded = scene.count_folded > 0
+    if not _on(scene.flap, pick_px):
+        return folded
+    p, q = scene.pixel_to_table(np.stack([pick_px, place_px]))
+    move = q - p
+    dist = float(np.linalg.norm(move))
+    if dist < 1e-6:
+        return folded
+    normal = move / dist
+    mid_px = scene.table_to_raster(0.5 * (p + q))[0]
+    moved = reflect_raster((scene.count_flap > 0).astype(np.uint8), mid_px, normal) > 0
+    return ((scene.count_folded - scene.count_flap) > 0) | moved
+
+
+def score_detection(scene: FoldScene, pick_px: np.ndarray | None, place_px: np.ndarray | None) -> dict[str, float]:
+    """Metrics of one pick-and-place (``None`` for do-nothing) on one scene.
+
+    Returns:
+        ``angle_deg`` (NaN for do-nothing), ``pick_on_flap`` (0/1), ``place_error_mm`` (NaN for do-nothing),
+        ``iou`` after the simulated unfold, ``success`` (0/1).
+    """
+    unfolded = scene.count_unfolded > 0
+    if pick_px is None or place_px is None:
+        value = iou(scene.count_folded > 0, unfolded)
+        return {"angle_deg": math.nan, "pick_on_flap": 0.0, "place_error_mm": math.nan, "iou": value,
+                "success": float(value >= SUCCESS_IOU)}  # fmt: skip
+    p, q = scene.pixel_to_table(np.stack([pick_px, place_px]))
+    move = q - p
+    n = scene.unfold_dir_m
+    cos = float(move @ n) / max(float(np.linalg.norm(move)), 1e-12)
+    angle = math.degrees(math.acos(max(-1.0, min(1.0, cos))))
+    target = p - 2.0 * float((p - scene.fold_point_m) @ n) * n
+    value = iou(simulate_unfold(scene, pick_px, place_px), unfolded)
+    return {
+        "angle_deg": angle,
+        "pick_on_flap": float(_on(scene.flap, pick_px)),
+        "place_error_mm": float(np.linalg.norm(q - target)) * 1e3,
+        "iou": value,
+        "success": float(value >= SUCCESS_IOU),
+    }
+
+
+# ------------------------------------------------------------------------------------------------ benchmark
+Detector = Callable[[FoldScene], FoldDetection | None]
+
+
+def detectors(paper: FoldConfig | None = None, improved: FoldConfig | None = None) -> dict[str, Detector]:
+    """The evaluated rows: name -> function of a scene returning a detection (``None`` = do nothing)."""
+    pc = paper or paper_config()
+    ic = improved or improved_config()
+    return {
+        "paper": lambda s: detect_folds_paper(s.depth_mm, s.rgb, pc),
+        "improved": lambda s: detect_folds_improved(s.depth_mm, s.rgb, ic),
+        "do-nothing": lambda s: None,
+        "paper+oracle": lambda s: detect_folds_paper(s.depth_mm, s.rgb, pc, oracle_garment=s.garment,
+                                                     oracle_flap=s.flap),  # fmt: skip
+        "improved+oracle": lambda s: detect_folds_improved(s.depth_mm, s.rgb, ic, oracle_garment=s.garment,
+                                                           oracle_flap=s.flap),  # fmt: skip
+    }
+
+
+def run_benchmark(
+    n: int, seed: int = 0, scene_types: Sequence[str] | None = None, methods: Sequence[str] = METHODS
+) -> list[dict[str, Any]]:
+    """Score every method on ``n`` scenes of each type: one record per (scene, method)."""
+    types = list(scene_types or SCENE_TYPES)
+    dets = detectors()
+    unknown = [m for m in methods if m not in dets]
+    if unknown:
+        raise ValueError(f"run_benchmark: unknown methods {unknown}; known: {list(dets)}")
+    records: list[dict[str, Any]] = []
+    for scene_type in types:
+        for index in range(n):
+            scene = generate_scene(scene_type, index, seed)
+            for method in methods:
+                t0 = time.perf_counter()
+                det = dets[method](scene)
+                ms = (time.perf_counter() - t0) * 1e3
+                metrics = score_detection(scene, None if det is None else det.pick, None if det is None else det.place)
+                records.append({"scene_type": scene_type, "index": index, "garment": scene.garment_kind,
+                                "thickness_mm": round(scene.thickness_m * 1e3, 3), "tilt_deg": scene.tilt_deg,
+                                "method": method, "ms": ms, **metrics})  # fmt: skip
+    return records
+
+
+def summarise(records: Sequence[dict[str, Any]], key: str = "scene_type") -> list[dict[str, Any]]:
+    """Rows of medians, proportions and their 95 % intervals per (``key`` value, method), plus ``all``."""
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for r in records:
+        groups.setdefault((str(r[key]), str(r["method"])), []).append(r)
+        groups.setdefault(("all", str(r["method"])), []).append(r)
+    rows = []
+    for (group, method), rs in groups.items():
+        n = len(rs)
+        row: dict[str, Any] = {key: group, "method": method, "n": n}
+        for name in ("angle_deg", "place_error_mm", "iou"):
+            v = np.array([float(r[name]) for r in rs])
+            finite = v[np.isfinite(v)]
+            row[name] = float(np.median(finite)) if len(finite) else math.nan
+            row[name + "_ci"] = bootstrap_median_interval(v)
+        for name in ("pick_on_flap", "success"):
+            k = int(sum(float(r[name]) for r in rs))
+            row[name] = k / n
+            row[name + "_ci"] = wilson_interval(k, n)
+        rows.append(row)
+    order = {m: i for i, m in enumerate(METHODS)}
+    return sorted(rows, key=lambda r: (str(r[key]) == "all", str(r[key]), order.get(str(r["method"]), 99)))
+
+
+def _fmt(value: Any, ci: Any, scale: float = 1.0, digits: int = 0) -> str:
+    v = float(value)
+    if not math.isfinite(v):
+        return "—"
+    lo, hi = ci
+    return f"{v * scale:.{digits}f} [{lo * scale:.{digits}f}, {hi * scale:.{digits}f}]"
+
+
+def markdown_table(rows: Sequence[dict[str, Any]], key: str = "scene_type") -> str:
+    """The summary as a Markdown table (medians / percentages with 95 % intervals in brackets)."""
+    lines = [
+        f"| {key} | method | n | angle error ° (median) | pick on flap % | place error mm (median) | "
+        f"success % (IoU ≥ {SUCCESS_IOU}) | IoU after unfold (median) |",
+        "|---|---|---:|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r[key]} | {r['method']} | {r['n']} | {_fmt(r['angle_deg'], r['angle_deg_ci'])} | "
+            f"{_fmt(r['pick_on_flap'], r['pick_on_flap_ci'], 100)} | "
+            f"{_fmt(r['place_error_mm'], r['place_error_mm_ci'])} | {_fmt(r['success'], r['success_ci'], 100)} | "
+            f"{_fmt(r['iou'], r['iou_ci'], 1.0, 2)} |"
+        )
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------------------------- real captures
+def _tile(img: np.ndarray, width: int) -> np.ndarray:
+    h, w = img.shape[:2]
+    return cv2.resize(img, (width, int(round(h * width / w))), interpolation=cv2.INTER_AREA)
+
+
+def montage(tiles: Sequence[np.ndarray], columns: int, width: int) -> np.ndarray:
+    """Tiles (RGB, any size) resized to ``width`` and laid out in rows of ``columns``: (H, W, 3) uint8."""
+    small = [_tile(t, width) for t in tiles]
+    th = max(t.shape[0] for t in small)
+    rows = []
+    for i in range(0, len(small), columns):
+        row = [np.pad(t, ((0, th - t.shape[0]), (0, 0), (0, 0))) for t in small[i : i + columns]]
+        row += [np.zeros((th, width, 3), np.uint8)] * (columns - len(row))
+        rows.append(np.hstack(row))
+    return np.vstack(rows)
+
+
+def _inside(mask: np.ndarray, p: np.ndarray) -> bool:
+    return _on(mask, p)
+
+
+def undirected_angle_deg(u: np.ndarray, v: np.ndarray) -> float:
+    """Angle between two lines with directions ``u`` and ``v`` (degrees in [0, 90])."""
+    c = abs(float(u @ v)) / max(float(np.linalg.norm(u) * np.linalg.norm(v)), 1e-12)
+    return math.degrees(math.acos(min(1.0, c)))
+
+
+def ctu_direction_in_colour(
+    det: FoldDetection, polygon_c: np.ndarray, colour_size: tuple[int, int]
+) -> tuple[np.ndarray, float]:
+    """Map the detected direction from the CTU depth frame to the colour frame (they are not registered).
+
+    A similarity (scale, rotation, translation) aligns the detected garment mask with the annotated polygon:
+    centroids, square root of the area ratio, and the principal-axis angle (of the two 180° choices, the one with
+    the higher mask IoU). Returns ``(direction (2,) unit, alignment IoU)``.
+    """
+    w, h = colour_size
+    ann = np.zeros((h, w), np.uint8)
+    cv2.fillPoly(ann, [np.round(polygon_c).astype(np.int32)], 1)
+
+    def moments(mask: np.ndarray) -> tuple[np.ndarray, float, float]:
+        m = cv2.moments(mask.astype(np.uint8), binaryImage=True)
+        c = np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]])
+        angle = 0.5 * math.atan2(2 * m["mu11"], m["mu20"] - m["mu02"])
+        return c, angle, m["m00"]
+
+    c_d, a_d, area_d = moments(det.garment)
+    c_c, a_c, area_c = moments(ann)
+    scale = math.sqrt(area_c / max(area_d, 1.0))
+    best: tuple[float, np.ndarray] = (-1.0, np.eye(2))
+    for flip in (0.0, math.pi):
+        rot = a_c - a_d + flip
+        m = scale * np.array([[math.cos(rot), -math.sin(rot)], [math.sin(rot), math.cos(rot)]])
+        affine = np.hstack([m, (c_c - m @ c_d)[:, None]])
+        warped = cv2.warpAffine(det.garment.astype(np.uint8), affine, (w, h), flags=cv2.INTER_NEAREST) > 0
+        score = iou(warped, ann > 0)
+        if score > best[0]:
+            best = (score, m)
+    d = best[1] @ det.direction
+    return d / max(float(np.linalg.norm(d)), 1e-12), best[0]
+
+
+def run_real(root: Path, out: Path, tile_px: int = 320) -> dict[str, Any]:
+    """Both detectors on every UC3M capture and the CTU folded pants; gallery PNGs and checks.
+
+    Returns:
+        ``{"captures": [...per capture...], "all_pick_place_on_table": bool, "ctu": {...} | None}``; empty
+        ``captures`` when the data is absent.
+    """
+    uc3m = sorted((root / "uc3m-textiles").glob("*_depth.png"))
+    entries: list[tuple[str, Path, Path | None]] = [(p.name[: -len("_depth.png")], p, None) for p in uc3m]
+    ctu_yaml = root / "ctu-samples" / "cloA02321.yaml"
+    ctu_meta: dict[str, Any] | None = None
+    if ctu_yaml.is_file():
+        from cml.data.ctu import read_ctu
+
+        ann = read_ctu(ctu_yaml)
+        if ann.depth_path is not None:
+            entries.append(("ctu_" + ctu_yaml.stem, ann.depth_path, ann.image_path))
+            ctu_meta = dict(ann.meta)
+    configs = {"paper": paper_config(background="depth"), "improved": improved_config(background="depth")}
+    captures: list[dict[str, Any]] = []
+    tiles: dict[str, list[np.ndarray]] = {m: [] for m in configs}
+    ctu_result: dict[str, Any] | None = None
+    for name, depth_path, colour_path in entries:
+        depth = cv2.imread(str(depth_path), cv2.IMREAD_UNCHANGED)
+        if depth is None or depth.dtype != np.uint16 or depth.ndim != 2:
+            raise ValueError(f"{depth_path}: expected a 16-bit single-channel depth PNG")
+        record: dict[str, Any] = {"name": name}
+        for method, cfg in configs.items():
+            det = (detect_folds_paper if method == "paper" else detect_folds_improved)(depth, None, cfg)
+            ok = _inside(det.table, det.pick) and _inside(det.table, det.place)
+            record[method] = {"pick": det.pick.tolist(), "place": det.place.tolist(),
+                              "direction": det.direction.tolist(), "on_table": ok,
+                              "place_clipped": det.place_clipped, "ms": det.timings_ms["total"]}  # fmt: skip
+            fig = draw_detection(det, depth.astype(np.float32) / 1000.0, f"{name[:34]} {method}")
+            tiles[method].append(fig)
+            if ctu_meta is not None and name.startswith("ctu_"):
+                colour = cv2.imread(str(colour_path)) if colour_path else None
+                size = (colour.shape[1], colour.shape[0]) if colour is not None else (1280, 1024)
+                poly = np.array([[x, y] for n, x, y in ctu_meta["polygon"] if not str(n).startswith("fold")])
+                d_c, align = ctu_direction_in_colour(det, poly, size)
+                lines = ctu_meta.get("fold_lines") or []
+                angles = []
+                for (x1, y1), (x2, y2) in lines:
+                    normal = np.array([-(y2 - y1), x2 - x1])
+                    angles.append(undirected_angle_deg(d_c, normal))
+                ctu_result = ctu_result or {}
+                ctu_result[method] = {"direction_colour": d_c.tolist(), "alignment_iou": align,
+                                      "angle_to_fold_normals_deg": angles,
+                                      "min_angle_deg": min(angles) if angles else math.nan}  # fmt: skip
+        captures.append(record)
+    if captures:
+        out.mkdir(parents=True, exist_ok=True)
+        for method, figs in tiles.items():
+            for width, suffix in ((tile_px, ""), (200, "_small")):
+                img = montage(figs, 6, width)
+                cv2.imwrite(str(out / f"gallery_real_{method}{suffix}.png"), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+    all_ok = all(bool(r[m]["on_table"]) for r in captures for m in configs)
+    return {"captures": captures, "all_pick_place_on_table": all_ok, "ctu": ctu_result}
+
+
+def synthetic_gallery(out: Path, seed: int = 0) -> None:
+    """One scene of each type with the paper's and the improved detection side by side (PNG under ``out``)."""
+    tiles = []
+    for scene_type in SCENE_TYPES:
+        scene = generate_scene(scene_type, 0, seed)
+        depth_m = scene.depth_mm.astype(np.float32) / 1000.0
+        for det in (detect_folds_paper(scene.depth_mm, scene.rgb), detect_folds_improved(scene.depth_mm, scene.rgb)):
+            tiles.append(draw_detection(det, depth_m, f"{scene_type} {det.method}"))
+        gt = scene.rgb.copy()
+        edge = cv2.morphologyEx(scene.flap.astype(np.uint8), cv2.MORPH_GRADIENT, np.ones((3, 3), np.uint8)) > 0
+        gt[edge] = (255, 0, 0)
+        a, b = scene.fold_line_px
+        d = (b - a) / max(float(np.linalg.norm(b - a)), 1e-6) * 800
+        cv2.line(gt, tuple(int(v) for v in a - d), tuple(int(v) for v in a + d), (255, 0, 255), 1, cv2.LINE_AA)
+        tiles.append(gt)
+    img = montage(tiles, 3, 320)
+    out.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(out / "gallery_synthetic.png"), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+
+
+# ------------------------------------------------------------------------------------------------------- CLI
+def _json_safe(obj: object) -> object:
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {str(k): _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_json_safe(v) for v in obj]
+    if isinstance(obj, np.generic):
+        return _json_safe(obj.item())
+    return obj
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``cml-eval-folds``: print the Markdown table; write ``metrics.json``, ``table.md`` and galleries."""
+    parser = argparse.ArgumentParser(prog="cml-eval-folds", description=__doc__.split("\n")[0])
+    parser.add_argument("--out", type=Path, default=Path("outputs/folds"), help="output folder")
+    parser.add_argument("--n", type=int, default=30, help="scenes per scene type (>= 30 for the reported table)")
+    parser.add_argument("--seed", type=int, default=0, help="benchmark seed")
+    parser.add_argument("--types", nargs="*", default=None, help=f"scene types (default all: {list(SCENE_TYPES)})")
+    parser.add_argument("--methods", nargs="*", default=list(METHODS), help="rows to evaluate")
+    parser.add_argument("--no-real", action="store_true", help="skip the real captures")
+    parser.add_argument("--data-root", type=Path, default=None, help="shared datasets (default cml.paths)")
+    args = parser.parse_args(argv)
+    if args.n < 1:
+        parser.error("--n must be at least 1")
+    for t in args.types or []:
+        if t not in SCENE_TYPES:
+            parser.error(f"unknown scene type {t!r}; known: {list(SCENE_TYPES)}")
+    t0 = time.perf_counter()
+    records = run_benchmark(args.n, args.seed, args.types, args.methods)
+    by_type = summarise(records, "scene_type")
+    by_thickness = summarise(records, "thickness_mm")
+    table = markdown_table(by_type, "scene_type") + "\n\n" + markdown_table(by_thickness, "thickness_mm")
+    print(table)
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    result: dict[str, Any] = {"n_per_type": args.n, "seed": args.seed, "success_iou": SUCCESS_IOU,
+                              "by_scene_type": by_type, "by_thickness": by_thickness, "records": records}  # fmt: skip
+    synthetic_gallery(out, args.seed)
+    if not args.no_real:
+        from cml.paths import shared_data_root
+
+        root = args.data_root or shared_data_root()
+        if root.exists():
+            real = run_real(root, out)
+            result["real"] = real
+            ctu = real.get("ctu")
+            print(f"\nreal captures: {len(real['captures'])}, pick and place on the table on every one: "
+                  f"{real['all_pick_place_on_table']}")  # fmt: skip
+            if isinstance(ctu, dict):
+                for method, info in ctu.items():
+                    print(f"CTU folded pants, {method}: angle between the unfold direction and the fold-line normals "
+                          f"{[round(a, 1) for a in info['angle_to_fold_normals_deg']]} deg "
+                          f"(depth-to-colour alignment IoU {info['alignment_iou']:.2f})")  # fmt: skip
+        else:
+            print(f"\nreal captures skipped: {root} not found", file=sys.stderr)
+    (out / "metrics.json").write_text(json.dumps(_json_safe(result), indent=1))
+    (out / "table.md").write_text(table + "\n")
+    print(f"\nwrote {out / 'metrics.json'} and {out / 'table.md'} ({time.perf_counter() - t0:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
