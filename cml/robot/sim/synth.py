@@ -1,0 +1,342 @@
+"""``cml-synth``: write a synthetic garment dataset in the In-Lab CSV format.
+
+Layout of the output folder (read it with ``cml.data.inlab.read_inlab(out/"info.csv", left_right="image")``)::
+
+    info.csv            In-Lab columns: image_name, bbox, split, category, 8 landmarks (x, y, vis, in_pic), attrs
+    images/<stem>.jpg   RGB (or .png)
+    depth/<stem>.png    uint16 millimetres along the optical axis, 0 = invalid
+    masks/<stem>.png    uint8 garment mask (255 = cloth)
+    gt/<stem>.json      full ground truth of the sample (all landmark pixels, occluded ones too, world points,
+                        state, folds, garment parameters); also the resume marker
+    manifest.json       seed, generator version, mode, counts, ``"left_right": "image"``
+
+Landmarks follow our (DeepFashion) convention: ``left`` is on the image's left for the garment lying front-up
+in the canonical top view. In the CSV a landmark that is absent or hidden has ``x = y = 0`` and ``vis = 0``.
+
+Every sample is a pure function of ``(seed, index)``: samples are generated in parallel by a process pool in any
+order, and a rerun skips samples whose ``gt/<stem>.json`` exists, then rewrites ``info.csv`` atomically.
+
+Modes:
+* ``geometric``: analytic folds of the flat mesh (the named folded states with jittered lines, or 1-3 random
+  folds), no physics; random in-plane pose.
+* ``physical``: the garment is picked at random points, lifted, dropped and settled (1-2 drops) in MuJoCo.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import multiprocessing as mp
+import os
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from cml.data.tables import LANDMARK_KEYS, NUM_LANDMARKS, category_name
+from cml.robot.sim.garments import DEFAULT_PARAMS, GARMENT_TYPES, make_garment
+from cml.robot.sim.scene import DEFAULT_CAMERAS, sample_appearance
+from cml.robot.sim.states import GEOMETRIC_STATES, apply_folds, jitter_fold, random_folds, state_folds
+
+GENERATOR_VERSION = "1.0"
+MODES = ("geometric", "physical")
+CAMERAS = ("top", "oblique")
+SPLITS = ("train",) * 8 + ("val", "test")
+
+CSV_COLUMNS: list[str] = (
+    ["image_name", "x_1", "y_1", "x_2", "y_2", "evaluation_status", "category_label", "category_name", "category_type"]
+    + [f"lm_{k}_{c}" for k in LANDMARK_KEYS for c in "xy"]
+    + [f"lm_{k}_vis" for k in LANDMARK_KEYS]
+    + [f"lm_{k}_in_pic" for k in LANDMARK_KEYS]
+    + [f"attr_{i}" for i in range(1000)]
+)
+
+
+@dataclass(frozen=True)
+class SynthConfig:
+    """What to generate.
+
+    Attributes:
+        out_dir: output folder (created).
+        count: number of samples (indices ``0 .. count - 1``).
+        seed: global seed.
+        mode: ``geometric`` or ``physical``.
+        workers: processes (1 = in this process).
+        width_px: image width.
+        height_px: image height.
+        garments: garment types to draw from (uniformly).
+        cameras: camera names to draw from (uniformly).
+        spacing_m: mesh spacing.
+        image_format: ``jpg`` or ``png``.
+    """
+
+    out_dir: str
+    count: int = 100
+    seed: int = 0
+    mode: str = "geometric"
+    workers: int = 1
+    width_px: int = 640
+    height_px: int = 480
+    garments: tuple[str, ...] = GARMENT_TYPES
+    cameras: tuple[str, ...] = CAMERAS
+    spacing_m: float = 0.035
+    image_format: str = "jpg"
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the bad field."""
+        if self.mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
+        if self.count < 0 or self.workers < 1:
+            raise ValueError(f"count must be >= 0 and workers >= 1, got count={self.count} workers={self.workers}")
+        bad = [g for g in self.garments if g not in GARMENT_TYPES]
+        if bad or not self.garments:
+            raise ValueError(f"garments must be a non-empty subset of {GARMENT_TYPES}, got {self.garments}")
+        known = {c.name for c in DEFAULT_CAMERAS}
+        if not self.cameras or any(c not in known for c in self.cameras):
+            raise ValueError(f"cameras must be a non-empty subset of {sorted(known)}, got {self.cameras}")
+        if self.image_format not in ("jpg", "png"):
+            raise ValueError(f"image_format must be jpg or png, got {self.image_format!r}")
+        if self.width_px < 16 or self.height_px < 16:
+            raise ValueError(f"image size {self.width_px}x{self.height_px} too small")
+
+
+def sample_rng(seed: int, index: int) -> np.random.Generator:
+    """The generator of sample ``index``: a pure function of ``(seed, index)``."""
+    return np.random.default_rng(np.random.SeedSequence([int(seed), int(index), 0x5EED]))
+
+
+def stem(index: int) -> str:
+    return f"{index:06d}"
+
+
+def _rotate(vertices: np.ndarray, angle_rad: float, shift_xy: np.ndarray) -> np.ndarray:
+    c, s = np.cos(angle_rad), np.sin(angle_rad)
+    out = vertices.copy()
+    out[:, 0] = c * vertices[:, 0] - s * vertices[:, 1] + shift_xy[0]
+    out[:, 1] = s * vertices[:, 0] + c * vertices[:, 1] + shift_xy[1]
+    return out
+
+
+def make_sample(cfg: SynthConfig, index: int) -> dict[str, object]:
+    """Generate, render and write sample ``index``; return its ground-truth record (also written as JSON)."""
+    import cv2
+
+    from cml.robot.sim.world import GarmentWorld
+
+    out = Path(cfg.out_dir)
+    rng = sample_rng(cfg.seed, index)
+    kind = cfg.garments[int(rng.integers(len(cfg.garments)))]
+    params = DEFAULT_PARAMS[kind].scaled(float(rng.uniform(0.85, 1.15)), float(rng.uniform(0.9, 1.1)))
+    if params.sleeve_length_m > 0 and kind in ("tee", "long_sleeve"):
+        params = replace(params, sleeve_length_m=params.sleeve_length_m * float(rng.uniform(0.8, 1.2)))
+    garment = make_garment(kind, params, cfg.spacing_m)
+    appearance = sample_appearance(rng)
+    cam_name = cfg.cameras[int(rng.integers(len(cfg.cameras)))]
+    spec = next(c for c in DEFAULT_CAMERAS if c.name == cam_name).with_size(cfg.width_px, cfg.height_px)
+    world = GarmentWorld(garment, appearance=appearance, cameras=(spec,))
+    folds_rec: list[dict[str, object]] = []
+    try:
+        if cfg.mode == "geometric":
+            choices = (*GEOMETRIC_STATES, "random_folds")
+            state = choices[int(rng.integers(len(choices)))]
+            if state == "random_folds":
+                folds = random_folds(garment, rng, int(rng.integers(1, 4)))
+            else:
+                folds = [jitter_fold(f, rng) for f in state_folds(garment, state)]
+            folds_rec = [asdict(f) for f in folds]
+            v = apply_folds(garment.vertices, folds)
+            v = _rotate(v, float(rng.uniform(-0.5, 0.5)), rng.uniform(-0.05, 0.05, size=2))
+            v[:, 2] += world.physics.radius_m + 1e-4
+            world.set_vertices(v)
+        else:
+            state = "crumbled"
+            world.crumple(rng, drops=int(rng.integers(1, 3)))
+        obs = world.observe(cam_name)
+        vertices_hash = _hash(world.vertices())
+    finally:
+        world.close()
+    assert obs.mask is not None and obs.landmarks_px is not None
+    assert obs.landmarks_visible is not None and obs.landmarks_in_picture is not None
+    ys, xs = np.nonzero(obs.mask)
+    if xs.size:
+        bbox = [float(xs.min()), float(ys.min()), float(xs.max() + 1), float(ys.max() + 1)]
+    else:
+        bbox = [0.0, 0.0, float(cfg.width_px), float(cfg.height_px)]
+    name = f"{stem(index)}.{cfg.image_format}"
+    for sub in ("images", "depth", "masks", "gt"):
+        (out / sub).mkdir(parents=True, exist_ok=True)
+    rgb_path = out / "images" / name
+    params_jpg = [int(cv2.IMWRITE_JPEG_QUALITY), 95] if cfg.image_format == "jpg" else []
+    _atomic_image(rgb_path, obs.rgb[..., ::-1], params_jpg)
+    depth_mm = np.clip(np.round(obs.depth * 1000.0), 0, 65535).astype(np.uint16)
+    _atomic_image(out / "depth" / f"{stem(index)}.png", depth_mm, [])
+    _atomic_image(out / "masks" / f"{stem(index)}.png", obs.mask.astype(np.uint8) * 255, [])
+    record: dict[str, object] = {
+        "index": index,
+        "image_name": name,
+        "split": SPLITS[index % len(SPLITS)],
+        "garment": kind,
+        "params": asdict(params),
+        "category": garment.category,
+        "category_type": garment.category_type,
+        "state": state,
+        "folds": folds_rec,
+        "camera": cam_name,
+        "intrinsics": obs.intrinsics.tolist(),
+        "extrinsics": obs.extrinsics.tolist(),
+        "bbox": bbox,
+        "landmarks_px": obs.landmarks_px.astype(float).tolist(),
+        "landmarks_visible": obs.landmarks_visible.astype(int).tolist(),
+        "landmarks_in_picture": obs.landmarks_in_picture.astype(int).tolist(),
+        "landmarks_xyz": np.where(np.isnan(obs.landmarks_xyz), None, obs.landmarks_xyz).tolist()
+        if obs.landmarks_xyz is not None
+        else None,
+        "garment_pattern": appearance.garment_pattern,
+        "table_pattern": appearance.table_pattern,
+        "vertices_sha256": vertices_hash,
+        "rgb_sha256": _hash(obs.rgb),
+    }
+    gt = out / "gt" / f"{stem(index)}.json"
+    tmp = gt.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(record, indent=1))
+    os.replace(tmp, gt)
+    return record
+
+
+def _hash(a: np.ndarray) -> str:
+    import hashlib
+
+    return hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()
+
+
+def _atomic_image(path: Path, image: np.ndarray, params: list[int]) -> None:
+    import cv2
+
+    ok, buf = cv2.imencode(path.suffix, image, params)
+    if not ok:
+        raise OSError(f"{path}: could not encode image")
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_bytes(buf.tobytes())
+    os.replace(tmp, path)
+
+
+def csv_row(record: dict[str, object]) -> list[str]:
+    """One ``info.csv`` row (strings, :data:`CSV_COLUMNS` order) from a ground-truth record."""
+    px = np.asarray(record["landmarks_px"], np.float64)
+    vis = np.asarray(record["landmarks_visible"], np.int64)
+    inpic = np.asarray(record["landmarks_in_picture"], np.int64)
+    px = np.where(vis[:, None] > 0, px, 0.0)
+    cat = int(record["category"])  # type: ignore[call-overload]
+    bbox = [float(b) for b in record["bbox"]]  # type: ignore[attr-defined]
+    row = [str(record["image_name"]), *(f"{b:.1f}" for b in bbox), str(record["split"]), f"{float(cat):.1f}"]
+    row += [category_name(cat), f"{float(record['category_type']):.1f}"]  # type: ignore[arg-type]
+    row += [f"{px[k, c]:.2f}" for k in range(NUM_LANDMARKS) for c in range(2)]
+    row += [f"{float(v):.1f}" for v in vis] + [f"{float(v):.1f}" for v in inpic]
+    row += ["0.0"] * 1000
+    return row
+
+
+def write_info_csv(out_dir: Path, records: Sequence[dict[str, object]]) -> Path:
+    """Write ``info.csv`` atomically (temporary file, then rename)."""
+    path = out_dir / "info.csv"
+    tmp = out_dir / "info.csv.tmp"
+    with tmp.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(CSV_COLUMNS)
+        for r in records:
+            w.writerow(csv_row(r))
+    os.replace(tmp, path)
+    return path
+
+
+def _work(args: tuple[SynthConfig, int]) -> int:
+    cfg, index = args
+    make_sample(cfg, index)
+    return index
+
+
+def generate(cfg: SynthConfig) -> dict[str, object]:
+    """Generate (or complete) the dataset; return the manifest.
+
+    Raises:
+        ValueError: for a bad configuration or an output folder made with different settings.
+    """
+    cfg.validate()
+    out = Path(cfg.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    manifest_path = out / "manifest.json"
+    settings = {
+        "seed": cfg.seed, "mode": cfg.mode, "width_px": cfg.width_px, "height_px": cfg.height_px,
+        "garments": list(cfg.garments), "cameras": list(cfg.cameras), "spacing_m": cfg.spacing_m,
+        "image_format": cfg.image_format, "generator_version": GENERATOR_VERSION,
+    }  # fmt: skip
+    if manifest_path.is_file():
+        old = json.loads(manifest_path.read_text())
+        diff = {k: (old.get(k), v) for k, v in settings.items() if old.get(k) != v}
+        if diff:
+            raise ValueError(f"{out}: existing dataset was made with other settings {diff}; use a new folder")
+    todo = [i for i in range(cfg.count) if not (out / "gt" / f"{stem(i)}.json").is_file()]
+    if cfg.workers == 1 or len(todo) <= 1:
+        for i in todo:
+            make_sample(cfg, i)
+    else:
+        with mp.get_context("spawn").Pool(cfg.workers) as pool:
+            for _ in pool.imap_unordered(_work, [(cfg, i) for i in todo]):
+                pass
+    records = [json.loads((out / "gt" / f"{stem(i)}.json").read_text()) for i in range(cfg.count)]
+    write_info_csv(out, records)
+    import mujoco
+
+    manifest: dict[str, object] = {
+        "generator": "cml-synth",
+        **settings,
+        "count": cfg.count,
+        "generated_now": len(todo),
+        "left_right": "image",
+        "format": "inlab-csv",
+        "mujoco_version": mujoco.__version__,
+        "counts": {
+            "garment": dict(sorted(Counter(str(r["garment"]) for r in records).items())),
+            "state": dict(sorted(Counter(str(r["state"]) for r in records).items())),
+            "split": dict(sorted(Counter(str(r["split"]) for r in records).items())),
+            "camera": dict(sorted(Counter(str(r["camera"]) for r in records).items())),
+        },
+    }
+    tmp = manifest_path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(manifest, indent=1))
+    os.replace(tmp, manifest_path)
+    return manifest
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Console entry point ``cml-synth``."""
+    ap = argparse.ArgumentParser(prog="cml-synth", description=__doc__.split("\n\n")[0])
+    ap.add_argument("out_dir", help="output folder (resumed when it exists)")
+    ap.add_argument("--count", type=int, default=100)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--mode", choices=MODES, default="geometric")
+    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--size", type=int, nargs=2, metavar=("W", "H"), default=(640, 480))
+    ap.add_argument("--garments", nargs="+", choices=GARMENT_TYPES, default=list(GARMENT_TYPES))
+    ap.add_argument("--cameras", nargs="+", choices=CAMERAS, default=list(CAMERAS))
+    ap.add_argument("--spacing", type=float, default=0.035, help="mesh spacing, metres")
+    ap.add_argument("--format", choices=("jpg", "png"), default="jpg")
+    a = ap.parse_args(argv)
+    cfg = SynthConfig(
+        out_dir=a.out_dir, count=a.count, seed=a.seed, mode=a.mode, workers=a.workers, width_px=a.size[0],
+        height_px=a.size[1], garments=tuple(a.garments), cameras=tuple(a.cameras), spacing_m=a.spacing,
+        image_format=a.format,
+    )  # fmt: skip
+    try:
+        manifest = generate(cfg)
+    except ValueError as e:
+        ap.error(str(e))
+    print(json.dumps({k: manifest[k] for k in ("count", "generated_now", "mode", "seed", "counts")}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,330 @@
+"""The simulated robot: one garment on a table, two mocap grippers, cameras with ground truth.
+
+:class:`GarmentWorld` implements :class:`cml.robot.interface.Robot`. Everything is deterministic: MuJoCo on one
+thread and seeded ``numpy`` generators give bitwise-identical vertex positions and images for the same inputs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from cml.data.tables import NUM_LANDMARKS
+from cml.robot.interface import Observation, Workspace, WorkspaceError, project_points
+from cml.robot.sim.garments import CATEGORY_TYPE_LOWER, CATEGORY_TYPE_UPPER, Garment
+from cml.robot.sim.render import FrameRenderer, camera_extrinsics, camera_intrinsics, landmark_visibility
+from cml.robot.sim.scene import (
+    DEFAULT_CAMERAS,
+    NUM_GRIPPERS,
+    Appearance,
+    CameraSpec,
+    PhysicsConfig,
+    build_mjcf,
+)
+from cml.robot.sim.states import GEOMETRIC_STATES, INITIAL_STATES, LAYER_M, geometric_state
+
+
+class GraspError(WorkspaceError):
+    """No cloth under the commanded pick point; nothing moved."""
+
+
+@dataclass(frozen=True)
+class PickPlaceResult:
+    """What the last pick-and-place did.
+
+    Attributes:
+        vertex: the grasped flex vertex.
+        landmark: the landmark slot of that vertex, -1 when it is none.
+        steps: simulation steps taken.
+    """
+
+    vertex: int
+    landmark: int
+    steps: int
+
+
+class GarmentWorld:
+    """A garment on a table with two grippers and cameras.
+
+    Args:
+        garment: the flat garment (its rest shape).
+        physics: cloth and solver settings.
+        appearance: colours, textures, light, camera jitter.
+        cameras: camera specs (names ``top``, ``oblique``, ``front`` by default).
+        workspace: the safety limits every pick-and-place is checked against.
+        speed_mps: gripper speed of :meth:`pick_place`.
+        grasp_radius_m: how far (in x, y) from the pick point a cloth vertex may be to be grasped.
+    """
+
+    def __init__(
+        self,
+        garment: Garment,
+        physics: PhysicsConfig = PhysicsConfig(),
+        appearance: Appearance = Appearance(),
+        cameras: tuple[CameraSpec, ...] = DEFAULT_CAMERAS,
+        workspace: Workspace = Workspace(),
+        speed_mps: float = 0.5,
+        grasp_radius_m: float = 0.03,
+    ) -> None:
+        self.garment = garment
+        self.physics = physics
+        self.appearance = appearance
+        self.cameras = {c.name: c for c in cameras}
+        self.workspace = workspace
+        self.speed_mps = speed_mps
+        self.grasp_radius_m = grasp_radius_m
+        self.state = "flat"
+        self.last_pick: PickPlaceResult | None = None
+        self.model = mujoco.MjModel.from_xml_string(build_mjcf(garment, physics, appearance, cameras))
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        n = garment.num_vertices
+        if int(m.flex_vertnum[0]) != n:
+            raise RuntimeError(f"compiled flex has {int(m.flex_vertnum[0])} vertices, garment has {n}")
+        self._vert_body = np.asarray(m.flex_vertbodyid[:n], np.int64)
+        self._qpos_adr = np.asarray(m.jnt_qposadr[m.body_jntadr[self._vert_body]], np.int64)
+        self._dof_adr = np.asarray(m.jnt_dofadr[m.body_jntadr[self._vert_body]], np.int64)
+        self._body_pos0 = np.array(m.body_pos[self._vert_body])
+        self._mocap = [int(m.body_mocapid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"gripper{i}")])
+                       for i in range(NUM_GRIPPERS)]
+        self._eq = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, f"grasp{i}") for i in range(NUM_GRIPPERS)]
+        self._neighbours = garment.vertex_neighbours(rings=2)
+        self._renderer: FrameRenderer | None = None
+        self._rest_z = physics.radius_m + 1e-4
+        mujoco.mj_forward(m, self.data)
+
+    # ------------------------------------------------------------------------------------------ state
+    @property
+    def sim_time_s(self) -> float:
+        return float(self.data.time)
+
+    def vertices(self) -> np.ndarray:
+        """(N, 3) float64 current cloth vertex positions, world metres (a copy)."""
+        return np.array(self.data.flexvert_xpos[: self.garment.num_vertices])
+
+    def landmarks_xyz(self) -> np.ndarray:
+        """(8, 3) current landmark positions, NaN rows for landmarks the garment does not have."""
+        out = np.full((NUM_LANDMARKS, 3), np.nan)
+        ok = self.garment.landmark_vertex >= 0
+        out[ok] = self.vertices()[self.garment.landmark_vertex[ok]]
+        return out
+
+    def set_vertices(self, vertices_m: np.ndarray) -> None:
+        """Teleport the cloth to ``vertices_m`` (N, 3) at rest and recompute positions (no physics step)."""
+        v = np.asarray(vertices_m, np.float64)
+        if v.shape != (self.garment.num_vertices, 3) or not np.all(np.isfinite(v)):
+            raise ValueError(f"vertices must be finite ({self.garment.num_vertices}, 3), got {v.shape}")
+        d = self.data
+        offsets = v - self._body_pos0
+        for k in range(3):
+            d.qpos[self._qpos_adr + k] = offsets[:, k]
+            d.qvel[self._dof_adr + k] = 0.0
+        self._forward_positions()
+
+    def _forward_positions(self) -> None:
+        m = self.model
+        saved = m.opt.disableflags
+        m.opt.disableflags = saved | int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+        mujoco.mj_forward(m, self.data)
+        m.opt.disableflags = saved
+
+    def step(self, n: int = 1) -> None:
+        """Advance the physics ``n`` steps."""
+        for _ in range(n):
+            mujoco.mj_step(self.model, self.data)
+
+    # ----------------------------------------------------------------------------------------- grippers
+    def grasp(self, gripper: int, vertex: int) -> None:
+        """Attach gripper ``gripper`` to cloth vertex ``vertex`` where the vertex is now."""
+        m, d = self.model, self.data
+        eq = self._eq[gripper]
+        d.mocap_pos[self._mocap[gripper]] = d.flexvert_xpos[vertex]
+        m.eq_obj2id[eq] = self._vert_body[vertex]
+        m.eq_data[eq, 0:6] = 0.0  # anchor at the mocap origin and at the vertex body's origin
+        d.eq_active[eq] = 1
+
+    def release(self, gripper: int | None = None) -> None:
+        """Open one gripper (all when ``None``)."""
+        for g in range(NUM_GRIPPERS) if gripper is None else (gripper,):
+            self.data.eq_active[self._eq[g]] = 0
+
+    def move_grippers(self, targets: dict[int, np.ndarray], speed_mps: float) -> int:
+        """Move grippers in straight lines to ``targets`` at ``speed_mps`` (all arrive together), stepping physics.
+
+        Returns:
+            The number of steps taken.
+        """
+        d = self.data
+        start = {g: np.array(d.mocap_pos[self._mocap[g]]) for g in targets}
+        dist = max(float(np.linalg.norm(targets[g] - start[g])) for g in targets)
+        n = max(1, int(np.ceil(dist / (speed_mps * self.physics.timestep_s))))
+        for i in range(1, n + 1):
+            a = i / n
+            for g, target in targets.items():
+                d.mocap_pos[self._mocap[g]] = start[g] + a * (np.asarray(target) - start[g])
+            mujoco.mj_step(self.model, d)
+        return n
+
+    def grasp_vertex(self, pick_xyz: np.ndarray) -> int:
+        """The vertex a gripper descending at ``pick_xyz`` closes on: the highest within the grasp radius in (x, y).
+
+        Raises:
+            GraspError: when no cloth lies within the radius.
+        """
+        v = self.vertices()
+        dxy = np.linalg.norm(v[:, :2] - np.asarray(pick_xyz)[:2], axis=1)
+        near = np.flatnonzero(dxy <= self.grasp_radius_m)
+        if near.size == 0:
+            p = np.asarray(pick_xyz)
+            raise GraspError(
+                f"pick_xyz ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m: no cloth within {self.grasp_radius_m} m "
+                f"(nearest vertex is {dxy.min():.3f} m away)"
+            )
+        top = v[near, 2].max()
+        layer = near[v[near, 2] >= top - 0.5 * LAYER_M]
+        return int(layer[np.argmin(dxy[layer])])
+
+    def pick_place(self, pick_xyz: np.ndarray, place_xyz: np.ndarray, lift_m: float = 0.1) -> None:
+        """Grasp the top layer at ``pick_xyz``, lift by ``lift_m``, carry, lay down at ``place_xyz``, release.
+
+        The command passes :meth:`Workspace.check_pick_place` and the grasp check before the simulator moves.
+        The grasped point is laid at ``place_xyz`` (its height clamped to the cloth's rest height on the table).
+        The result is in :attr:`last_pick`.
+
+        Raises:
+            WorkspaceError: for a point, lift or speed outside the workspace limits.
+            GraspError: when there is no cloth under ``pick_xyz``.
+        """
+        pick, place = self.workspace.check_pick_place(pick_xyz, place_xyz, lift_m, self.speed_mps)
+        vertex = self.grasp_vertex(pick)
+        self.release()
+        self.grasp(0, vertex)
+        start = np.array(self.data.mocap_pos[self._mocap[0]])
+        carry_z = max(start[2], place[2]) + lift_m
+        steps = self.move_grippers({0: np.array([start[0], start[1], carry_z])}, self.speed_mps)
+        steps += self.move_grippers({0: np.array([place[0], place[1], carry_z])}, self.speed_mps)
+        steps += self.move_grippers({0: np.array([place[0], place[1], max(place[2], self._rest_z)])}, self.speed_mps)
+        self.release(0)
+        settle = int(round(0.3 / self.physics.timestep_s))
+        self.step(settle)
+        slots = np.flatnonzero(self.garment.landmark_vertex == vertex)
+        self.last_pick = PickPlaceResult(vertex, int(slots[0]) if slots.size else -1, steps + settle)
+
+    # ------------------------------------------------------------------------------------------- reset
+    def reset(self, state: str = "flat", seed: int = 0, settle_s: float = 0.3, jitter: bool = False) -> None:
+        """Bring the garment into a named initial state (:data:`~cml.robot.sim.states.INITIAL_STATES`).
+
+        Args:
+            state: ``flat``, ``folded_*`` (analytic folds, then ``settle_s`` of physics), ``crumbled`` (picked at a
+                random point, lifted, dropped, settled) or ``hanging`` (held at two points by the two grippers,
+                which stay closed).
+            seed: randomness of ``crumbled`` and of jittered folds.
+            settle_s: physics time after placing a geometric state; 0 keeps exactly the analytic shape with
+                :data:`~cml.robot.sim.states.LAYER_M` layers, otherwise the folds are made as round as the mesh
+                can bend (diameter ``2 * spacing / pi``) and then settle under gravity.
+            jitter: shift/turn the fold lines randomly (seeded).
+
+        Raises:
+            ValueError: for an unknown state.
+        """
+        if state not in INITIAL_STATES:
+            raise ValueError(f"unknown state {state!r}; known: {', '.join(INITIAL_STATES)}")
+        rng = np.random.default_rng(seed)
+        self.release()
+        self.data.time = 0.0
+        dt = self.physics.timestep_s
+        if state in GEOMETRIC_STATES:
+            # A simulated fold is as round as the mesh can bend: diameter = 2 spacing / pi.
+            layer = LAYER_M if settle_s == 0 else max(LAYER_M, 2.0 * self.garment.spacing_m / np.pi)
+            v = geometric_state(self.garment, state, rng if jitter else None, layer_m=layer)
+            self.set_vertices(v + np.array([0.0, 0.0, self._rest_z]))
+            self.step(int(round(settle_s / dt)))
+        elif state == "crumbled":
+            self.crumple(rng)
+        else:
+            self.hang()
+        self.state = state
+
+    def crumple(self, rng: np.random.Generator, drops: int = 1) -> None:
+        """From flat: ``drops`` times grasp a random vertex, lift it 0.25-0.45 m, shift it, drop it and settle."""
+        self.set_vertices(self.garment.vertices + np.array([0.0, 0.0, self._rest_z]))
+        dt = self.physics.timestep_s
+        for _ in range(drops):
+            vertex = int(rng.integers(self.garment.num_vertices))
+            self.grasp(0, vertex)
+            p = np.array(self.data.mocap_pos[self._mocap[0]])
+            up = np.array([p[0] * 0.5, p[1] * 0.5, rng.uniform(0.25, 0.45)])
+            self.move_grippers({0: up}, 1.0)
+            over = up + np.array([*rng.uniform(-0.12, 0.12, size=2), 0.0])
+            self.move_grippers({0: over}, 1.0)
+            self.release(0)
+            self.step(int(round(1.0 / dt)))
+
+    def hang(self, settle_s: float = 0.8) -> None:
+        """Hold the garment up in the vertical plane ``y = 0`` by two points (shoulders / waist corners / top
+        corners), front towards ``-y``, and let it hang for ``settle_s``; both grippers stay closed."""
+        g = self.garment
+        if g.category_type == CATEGORY_TYPE_UPPER:
+            names = ("shoulder_left", "shoulder_right")
+        elif g.category_type == CATEGORY_TYPE_LOWER:
+            names = ("left_waistline", "right_waistline")
+        else:
+            names = ("corner_top_left", "corner_top_right")
+        held = [g.points[n] for n in names]
+        flat = g.vertices
+        top_y = float(flat[held, 1].max())
+        height = max(0.75, float(flat[:, 1].max() - flat[:, 1].min()) + 0.12)
+        v = np.stack([flat[:, 0], np.zeros(len(flat)), height + (flat[:, 1] - top_y)], 1)
+        v[:, 2] = np.maximum(v[:, 2], self._rest_z)  # anything longer than the drop lies on the table
+        self.set_vertices(v)
+        for i, vid in enumerate(held):
+            self.grasp(i, vid)
+        self.step(int(round(settle_s / self.physics.timestep_s)))
+
+    # ----------------------------------------------------------------------------------------- observe
+    def observe(self, camera: str = "top", depth: bool = True, mask: bool = True) -> Observation:
+        """Render a camera and compute the ground truth of this frame.
+
+        Returns:
+            An :class:`~cml.robot.interface.Observation` with ``landmarks_px``, ``landmarks_visible``,
+            ``landmarks_in_picture``, ``landmarks_xyz`` and ``mask`` filled (``depth`` zeros when ``depth=False``).
+        """
+        if camera not in self.cameras:
+            raise ValueError(f"unknown camera {camera!r}; known: {', '.join(self.cameras)}")
+        spec = self.cameras[camera]
+        w, h = spec.width_px, spec.height_px
+        if self._renderer is None:
+            self._renderer = FrameRenderer(self.model)
+        rgb, depth_m, mask_px = self._renderer.render(self.data, camera, w, h, depth, mask)
+        cam_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+        k = camera_intrinsics(self.model, cam_id, w, h)
+        ext = camera_extrinsics(self.data, cam_id)
+        xyz = self.landmarks_xyz()
+        has = self.garment.has_landmark
+        uv, z = project_points(np.nan_to_num(xyz), k, ext)
+        in_pic = has & (z > 0) & (uv[:, 0] >= -0.5) & (uv[:, 0] <= w - 0.5) & (uv[:, 1] >= -0.5) & (uv[:, 1] <= h - 0.5)
+        seen = landmark_visibility(
+            self.model, self.data, self.data.cam_xpos[cam_id], self.garment.landmark_vertex, self._neighbours
+        )
+        px = np.where(has[:, None], np.nan_to_num(uv), 0.0).astype(np.float32)
+        return Observation(
+            rgb=rgb,
+            depth=depth_m if depth_m is not None else np.zeros((h, w), np.float32),
+            intrinsics=k,
+            extrinsics=ext,
+            camera=camera,
+            landmarks_px=px,
+            landmarks_visible=(in_pic & seen).astype(np.uint8),
+            landmarks_in_picture=in_pic.astype(np.uint8),
+            landmarks_xyz=xyz,
+            mask=mask_px,
+            meta={"garment": self.garment.kind, "category": self.garment.category, "state": self.state},
+        )
+
+    def close(self) -> None:
+        """Free the renderers' GL contexts."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
