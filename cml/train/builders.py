@@ -1,0 +1,74 @@
+"""Build datasets, model and loss from a composed Hydra config (shared by ``cml-train`` and ``cml-eval``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+
+from cml.data.dataset import LandmarkDataset
+from cml.data.errors import ProblemReport
+from cml.data.readers import read_dataset
+from cml.data.schema import Annotation
+from cml.data.transforms import build_augment
+from cml.models.network import LandmarkCategoryNet
+
+
+def resolve_path(path: str | Path) -> Path:
+    """Absolute path; relative ones are taken from the directory the command was started in."""
+    return Path(path).expanduser().resolve()
+
+
+def read_split(data_cfg: DictConfig, split: str | None, report: ProblemReport | None = None) -> list[Annotation]:
+    """Annotation records of one split of the configured dataset (``split=None``: all of it)."""
+    root = resolve_path(data_cfg.root)
+    if not root.exists():
+        raise FileNotFoundError(f"dataset root {root} does not exist (data.root={data_cfg.root})")
+    return read_dataset(
+        root,
+        format=data_cfg.format,
+        split=split,
+        left_right=data_cfg.get("left_right"),
+        report=report,
+        on_error=data_cfg.get("on_error", "raise"),
+    )
+
+
+def make_dataset(
+    cfg: DictConfig, annotations: list[Annotation], *, train: bool, data_cfg: DictConfig | None = None
+) -> LandmarkDataset:
+    """A :class:`LandmarkDataset` at the model's input size; augmentation only for training."""
+    data_cfg = data_cfg if data_cfg is not None else cfg.data
+    size = int(cfg.model.input_size)
+    hm = int(data_cfg.get("heatmap_size") or size)
+    augment = None
+    if train:
+        aug_cfg: dict[str, Any] = OmegaConf.to_container(cfg.augment, resolve=True)  # type: ignore[assignment]
+        if aug_cfg.get("rotation") or aug_cfg.get("elastic"):
+            augment = build_augment(rotation=aug_cfg.get("rotation"), elastic=aug_cfg.get("elastic"), seed=cfg.seed)
+    return LandmarkDataset(
+        annotations,
+        input_size=(size, size),
+        heatmap_size=(hm, hm),
+        sigma=float(data_cfg.sigma),
+        bbox_enlarge=float(data_cfg.bbox_enlarge),
+        augment=augment,
+        seed=int(cfg.seed),
+        on_error=data_cfg.get("on_error", "raise"),
+    )
+
+
+def build_model(cfg: DictConfig) -> LandmarkCategoryNet:
+    model = instantiate(cfg.model)
+    if not isinstance(model, LandmarkCategoryNet):
+        raise TypeError(f"model config built a {type(model).__name__}, expected LandmarkCategoryNet")
+    return model
+
+
+def model_kwargs(cfg: DictConfig) -> dict[str, Any]:
+    """The model config as plain keyword arguments (stored in checkpoints and ONNX metadata)."""
+    out: dict[str, Any] = OmegaConf.to_container(cfg.model, resolve=True)  # type: ignore[assignment]
+    out.pop("_target_", None)
+    return out

@@ -1,0 +1,112 @@
+"""Checkpoints that are always whole on disk and load with ``torch.load(weights_only=True)``.
+
+A checkpoint holds the unwrapped model state, optimizer, scheduler, epoch/step/sampler position, every RNG state
+and the resolved config as plain containers. It is written to a temporary file in the same folder, flushed to disk,
+then renamed over the target, so a killed process leaves either the old file or the new one, never half of one.
+A file that fails to load (truncated by a full disk, copied half-way) is skipped by :func:`latest_checkpoint`.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+CHECKPOINT_FORMAT = "cml.checkpoint/1"
+
+
+def rng_state() -> dict[str, Any]:
+    """Every RNG the training loop draws from, as tensors and plain containers."""
+    np_state = np.random.get_state()
+    state: dict[str, Any] = {
+        "torch": torch.get_rng_state(),
+        "numpy": {"key": np_state[0], "state": torch.from_numpy(np_state[1].astype(np.int64)), "pos": np_state[2],
+                  "has_gauss": np_state[3], "gauss": np_state[4]},  # fmt: skip
+        "python": _python_state_to_plain(random.getstate()),
+    }
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def set_rng_state(state: dict[str, Any]) -> None:
+    torch.set_rng_state(state["torch"])
+    n = state["numpy"]
+    np.random.set_state((n["key"], n["state"].numpy().astype(np.uint32), int(n["pos"]), int(n["has_gauss"]),
+                         float(n["gauss"])))  # fmt: skip
+    random.setstate(_python_state_from_plain(state["python"]))
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def _python_state_to_plain(state: tuple) -> dict[str, Any]:
+    version, internal, gauss = state
+    return {"version": version, "internal": torch.tensor(internal, dtype=torch.int64), "gauss": gauss}
+
+
+def _python_state_from_plain(plain: dict[str, Any]) -> tuple:
+    return (plain["version"], tuple(int(v) for v in plain["internal"].tolist()), plain["gauss"])
+
+
+def save_checkpoint(path: str | Path, state: dict[str, Any]) -> Path:
+    """Write ``state`` atomically to ``path`` (temporary file, fsync, rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    state = {"format": CHECKPOINT_FORMAT, **state}
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            torch.save(state, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    dir_fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
+    return path
+
+
+def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
+    """Load a checkpoint written by :func:`save_checkpoint`.
+
+    Raises:
+        ValueError: naming the file when it is not a whole cml checkpoint.
+    """
+    path = Path(path)
+    try:
+        state = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as e:  # truncated zip, pickle error, ...
+        raise ValueError(f"{path}: not a readable checkpoint ({type(e).__name__}: {e})") from e
+    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{path}: not a cml checkpoint (format {state.get('format') if isinstance(state, dict) else '?'})")
+    return state
+
+
+def latest_checkpoint(directory: str | Path) -> tuple[Path, dict[str, Any]] | None:
+    """The most advanced loadable checkpoint in ``directory`` (``last.pt`` and ``epoch_*.pt``), or None.
+
+    Checkpoints that fail to load are skipped, so a half-written file is never used.
+    """
+    directory = Path(directory)
+    best: tuple[tuple[int, int], Path, dict[str, Any]] | None = None
+    for p in sorted(directory.glob("*.pt")):
+        if p.name == "best.pt":
+            continue
+        try:
+            state = load_checkpoint(p)
+        except ValueError:
+            continue
+        key = (int(state.get("global_step", -1)), 1 if p.name == "last.pt" else 0)
+        if best is None or key > best[0]:
+            best = (key, p, state)
+    return None if best is None else (best[1], best[2])

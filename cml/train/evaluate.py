@@ -1,0 +1,163 @@
+"""Prediction over a loader and the evaluation artefacts (``metrics.json``, tables, confusion matrix, gallery)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+from torch.utils.data import DataLoader
+
+from cml.data.codec import HeatmapCodec
+from cml.data.dataset import LandmarkDataset, collate_skip, record_skipped
+from cml.data.errors import ProblemReport
+from cml.data.tables import CATEGORY_NAMES, FLIP_INDICES, IMAGE_MEAN, IMAGE_STD, NO_CATEGORY
+from cml.train import metrics as M
+from cml.train import report as R
+
+Forward = Callable[[torch.Tensor], dict[str, np.ndarray]]
+
+
+@dataclass
+class Predictions:
+    """Network outputs over a dataset, in the network's input pixels.
+
+    Attributes:
+        landmarks (N, 8, 2) predicted; true (N, 8, 2); visible (N, 8); confidence (N, 8); uncertainty (N, 8) px²;
+        logits (N, C); category (N,) true, -1 = none; index (N,) dataset indices; input_size (w, h).
+    """
+
+    landmarks: np.ndarray
+    true: np.ndarray
+    visible: np.ndarray
+    confidence: np.ndarray
+    uncertainty: np.ndarray
+    logits: np.ndarray
+    category: np.ndarray
+    index: np.ndarray
+    input_size: tuple[int, int]
+
+
+def torch_forward(model: nn.Module, device: torch.device) -> Forward:
+    """A forward function over a torch model (eval mode, no grad) returning numpy outputs."""
+
+    def run(images: torch.Tensor) -> dict[str, np.ndarray]:
+        model.eval()
+        with torch.no_grad():
+            out = model(images.to(device))
+        return {k: v.float().cpu().numpy() for k, v in out.items()}
+
+    return run
+
+
+def onnx_forward(path: str | Path) -> Forward:
+    """A forward function over an exported ONNX model, through onnxruntime."""
+    from cml.robot.perception import OnnxLandmarkDetector
+
+    det = OnnxLandmarkDetector(path)
+
+    def run(images: torch.Tensor) -> dict[str, np.ndarray]:
+        return det.run(images.numpy())
+
+    return run
+
+
+def predict(
+    forward: Forward, loader: DataLoader, codec: HeatmapCodec, report: ProblemReport | None = None
+) -> Predictions:
+    """Run ``forward`` over every batch and decode the heatmaps with ``codec``."""
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("lm", "true", "vis", "conf", "unc", "logits", "cat", "idx")}
+    for batch in loader:
+        if report is not None:
+            record_skipped(batch, report)
+        if "image" not in batch:
+            continue
+        out = forward(batch["image"])
+        dec = codec.decode(out["heatmaps"])
+        parts["lm"].append(dec.positions)
+        parts["conf"].append(dec.confidence)
+        parts["unc"].append(dec.uncertainty)
+        parts["logits"].append(out["category_logits"])
+        parts["true"].append(batch["landmarks"].numpy())
+        parts["vis"].append(batch["visible"].numpy())
+        parts["cat"].append(batch["category"].numpy())
+        parts["idx"].append(np.asarray(batch["index"]))
+    if not parts["lm"]:
+        raise RuntimeError("predict: no sample could be evaluated (every sample was skipped or the set is empty)")
+    cat = {k: np.concatenate(v) for k, v in parts.items()}
+    return Predictions(
+        landmarks=cat["lm"], true=cat["true"], visible=cat["vis"], confidence=cat["conf"], uncertainty=cat["unc"],
+        logits=cat["logits"], category=cat["cat"].astype(np.int64), index=cat["idx"], input_size=codec.input_size,
+    )  # fmt: skip
+
+
+def score(
+    pred: Predictions,
+    *,
+    swap_if_better: bool = False,
+    target_sets: Sequence[tuple[int, ...]] | None = None,
+) -> tuple[M.NEResult, dict[int, float] | None, M.CrossTopkResult | None]:
+    """NE (optionally with the left/right swap-if-better rule), top-k, and cross-dataset top-k."""
+    ne = M.normalized_error(pred.landmarks, pred.true, pred.visible, pred.input_size, swap_if_better=swap_if_better)
+    topk = None
+    if np.any(pred.category != NO_CATEGORY):
+        topk = M.topk_accuracy(pred.logits, pred.category, ks=(1, 3, 5))
+    cross = None
+    if target_sets is not None:
+        cross = M.cross_dataset_topk(pred.logits, list(target_sets), ks=(1, 3, 5))
+    return ne, topk, cross
+
+
+def write_artifacts(
+    out_dir: Path,
+    dataset_name: str,
+    pred: Predictions,
+    dataset: LandmarkDataset,
+    *,
+    swap_if_better: bool,
+    target_sets: Sequence[tuple[int, ...]] | None = None,
+    model_name: str = "",
+    split: str | None = None,
+    gallery_size: int = 12,
+    extra: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Write ``metrics.json``, ``ne_table.md``, ``confusion.png`` and ``gallery.png`` under ``out_dir``."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    ne, topk, cross = score(pred, swap_if_better=swap_if_better, target_sets=target_sets)
+    metrics = R.build_metrics(
+        dataset_name, ne=ne, swap_if_better=swap_if_better, topk=topk, cross_topk=cross, split=split,
+        model=model_name, num_samples=int(len(pred.index)), extra=extra,
+    )  # fmt: skip
+    R.write_metrics_json(out_dir / "metrics.json", metrics)
+    table = R.ne_table_markdown({model_name or "model": ne}, title=f"Normalized error on {dataset_name}")
+    if topk is not None:
+        table += "\n\n" + R.accuracy_table_markdown({model_name or "model": topk}, title="Category accuracy")
+    (out_dir / "ne_table.md").write_text(table + "\n")
+    valid = pred.category != NO_CATEGORY
+    if valid.any():
+        cm = M.confusion_matrix(pred.logits[valid].argmax(1), pred.category[valid], len(CATEGORY_NAMES))
+        R.plot_confusion_matrix(cm, list(CATEGORY_NAMES), out_dir / "confusion.png")
+    n = min(gallery_size, len(pred.index))
+    images = [denormalize(dataset[int(i)]["image"]) for i in pred.index[:n]]
+    lms = pred.landmarks[:n]
+    if swap_if_better:  # draw the order that was scored
+        lms = np.where(ne.swapped[:n, None, None], lms[:, list(FLIP_INDICES)], lms)
+    R.overlay_gallery(images, lms, pred.true[:n], pred.visible[:n], out_dir / "gallery.png")
+    return metrics
+
+
+def denormalize(image: torch.Tensor) -> np.ndarray:
+    """(3, H, W) normalised tensor -> (H, W, 3) uint8 RGB."""
+    arr = image.numpy().transpose(1, 2, 0) * np.array(IMAGE_STD) + np.array(IMAGE_MEAN)
+    return np.clip(arr * 255 + 0.5, 0, 255).astype(np.uint8)
+
+
+def make_loader(dataset: LandmarkDataset, batch_size: int, num_workers: int = 0) -> DataLoader:
+    return DataLoader(
+        dataset, batch_size=batch_size, shuffle=False, num_workers=num_workers, collate_fn=collate_skip,
+        generator=torch.Generator().manual_seed(0),
+    )  # fmt: skip

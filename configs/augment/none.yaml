@@ -1,0 +1,2 @@
+rotation: null
+elastic: null

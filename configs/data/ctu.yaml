@@ -1,0 +1,11 @@
+# CTU Color and Depth Image Dataset of Spread Garments (cloA*.yaml + cloC/cloD PNGs under root).
+format: ctu
+root: ${paths.shared_data}/ctu-samples
+left_right: wearer      # CTU labels the wearer's left; swapped to our image-left while reading
+train_split: null
+val_split: null
+test_split: null
+heatmap_size: ${model.input_size}
+sigma: 3.0
+bbox_enlarge: 1.1
+on_error: skip

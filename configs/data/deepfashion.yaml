@@ -1,0 +1,11 @@
+# DeepFashion Category and Attribute Prediction benchmark (Anno/, Eval/, img/ under root).
+format: deepfashion
+root: ${paths.shared_data}/deepfashion
+left_right: null
+train_split: train
+val_split: val
+test_split: test
+heatmap_size: ${model.input_size}
+sigma: 3.0              # heatmap pixels
+bbox_enlarge: 1.0
+on_error: skip          # skip bad samples and report them at the end (raise = stop at the first)

@@ -1,0 +1,11 @@
+# In-Lab robot images (info.csv + images/ under root).
+format: inlab
+root: ${paths.shared_data}/inlab-dev
+left_right: wearer      # the published set labels the wearer's left; swapped to our image-left while reading
+train_split: null
+val_split: val
+test_split: val
+heatmap_size: ${model.input_size}
+sigma: 3.0
+bbox_enlarge: 1.1
+on_error: skip

@@ -1,0 +1,6 @@
+# CPU-size network: the same code at a quarter of the width and a 128 px input.
+_target_: cml.models.build_model
+name: small
+num_categories: 50
+num_attributes: 0
+input_size: 128

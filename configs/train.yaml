@@ -1,0 +1,40 @@
+# Primary config of cml-train / cml-eval. Pick one of each group; experiments patch on top.
+defaults:
+  - _self_
+  - paths: default
+  - model: small
+  - data: synthetic
+  - augment: rotation_elastic
+  - optim: adam
+  - hydra: default
+  - experiment: null
+
+task_name: train
+seed: 0
+# Where this run writes checkpoints, TensorBoard events and reports (the Hydra run directory by default).
+out_dir: ${hydra:runtime.output_dir}
+device: auto            # auto | cpu | cuda | cuda:N
+deterministic: true     # torch.use_deterministic_algorithms; bitwise-reproducible on CPU
+amp: true               # mixed precision (bf16/fp16 autocast) on GPU only; ignored on CPU
+resume: null            # null | auto | path/to/checkpoint.pt
+
+train:
+  batch_size: 32
+  num_workers: 2
+  # Paper schedule: the landmark branch first, then the whole network with the landmark branch frozen.
+  stages: [landmarks, whole]
+  max_epochs: 50          # per stage
+  early_stopping_patience: 5   # epochs without val improvement (per stage); 0 = off
+  max_steps: null         # stop after this many optimizer steps in total (tests, smoke runs)
+  max_time_s: null        # stop cleanly (with a checkpoint) after this wall time
+  checkpoint_every_steps: 0    # also write last.pt mid-epoch every N steps (0 = only at epoch ends)
+  log_every_steps: 10
+  grad_clip_norm: null
+  val_images: 8           # validation images drawn into TensorBoard each epoch
+
+loss:
+  _target_: cml.models.losses.LandmarkCategoryLoss
+  category_weight: 1.0
+  attribute_weight: 20.0
+  heatmap_weight: 10.0
+  attribute_class_weights: [0.1, 1.0]
