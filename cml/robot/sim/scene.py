@@ -222,7 +222,8 @@ def build_mjcf(
         for i in range(NUM_GRIPPERS)
     )
     grasps = "\n".join(
-        f'<connect name="grasp{i}" body1="gripper{i}" body2="cloth_0" anchor="0 0 0" active="false"/>'
+        f'<connect name="grasp{i}" body1="gripper{i}" body2="cloth_0" anchor="0 0 0" active="false"'
+        ' solref="0.02 1" solimp="0.9999 0.9999 0.001"/>'
         for i in range(NUM_GRIPPERS)
     )
     selfcollide = "auto" if physics.selfcollide else "none"

@@ -150,8 +150,10 @@ class GarmentWorld:
         for g in range(NUM_GRIPPERS) if gripper is None else (gripper,):
             self.data.eq_active[self._eq[g]] = 0
 
-    def move_grippers(self, targets: dict[int, np.ndarray], speed_mps: float) -> int:
-        """Move grippers in straight lines to ``targets`` at ``speed_mps`` (all arrive together), stepping physics.
+    def move_grippers(self, targets: dict[int, np.ndarray], speed_mps: float, dwell_s: float = 0.08) -> int:
+        """Move grippers in straight lines to ``targets`` at ``speed_mps`` (all arrive together), stepping physics,
+        then hold still for ``dwell_s`` (the soft grasp constraint trails a moving gripper by about
+        ``2 * speed * 0.02 s``; the dwell lets the cloth catch up).
 
         Returns:
             The number of steps taken.
@@ -165,7 +167,9 @@ class GarmentWorld:
             for g, target in targets.items():
                 d.mocap_pos[self._mocap[g]] = start[g] + a * (np.asarray(target) - start[g])
             mujoco.mj_step(self.model, d)
-        return n
+        dwell = int(round(dwell_s / self.physics.timestep_s))
+        self.step(dwell)
+        return n + dwell
 
     def grasp_vertex(self, pick_xyz: np.ndarray) -> int:
         """The vertex a gripper descending at ``pick_xyz`` closes on: the highest within the grasp radius in (x, y).

@@ -1,0 +1,213 @@
+"""Garment world: meshes, folds, safety check, pick-place, rendering ground truth, determinism."""
+
+from __future__ import annotations
+
+import hashlib
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from cml.data.tables import FLIP_INDICES, LANDMARK_NAMES, NO_CATEGORY, category_index
+from cml.robot.interface import Robot, Workspace, WorkspaceError
+from cml.robot.sim.garments import GARMENT_TYPES, make_garment
+from cml.robot.sim.states import Fold, apply_folds, fold_vertices, geometric_state, state_folds
+
+SLOT = {n: i for i, n in enumerate(LANDMARK_NAMES)}
+
+
+def _sha(a: np.ndarray) -> str:
+    return hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()
+
+
+# ------------------------------------------------------------------------------------------------ garments
+@pytest.mark.parametrize("kind", GARMENT_TYPES)
+def test_flat_landmarks_sit_where_their_names_say(kind: str) -> None:
+    g = make_garment(kind, spacing_m=0.05)
+    v = g.vertices
+    y_lo, y_hi = v[:, 1].min(), v[:, 1].max()
+    lm = {LANDMARK_NAMES[k]: v[i] for k, i in enumerate(g.landmark_vertex) if i >= 0}
+    # Image-left (DeepFashion) = x < 0; left and right are mirror images through the flip table.
+    for k, vid in enumerate(g.landmark_vertex):
+        if vid < 0:
+            continue
+        name = LANDMARK_NAMES[k]
+        assert (v[vid, 0] < 0) == name.startswith("left"), name
+        mirror = v[g.landmark_vertex[FLIP_INDICES[k]]]
+        np.testing.assert_allclose(mirror[:2], [-v[vid, 0], v[vid, 1]], atol=1e-9)
+    if g.category_type == 0:  # upper body
+        assert set(lm) == {"left_collar", "right_collar", "left_sleeve", "right_sleeve", "left_hem", "right_hem"}
+        assert lm["left_hem"][1] == pytest.approx(y_lo)
+        assert lm["left_collar"][1] > lm["left_sleeve"][1] > lm["left_hem"][1]
+        assert abs(lm["left_collar"][0]) < abs(lm["left_sleeve"][0])  # collar inside the shoulders
+        if kind != "tank":  # sleeve cuffs are the outermost points of a flat top
+            assert abs(lm["left_sleeve"][0]) > 0.9 * np.abs(v[:, 0]).max()
+    elif g.category_type == 1:  # lower body
+        assert set(lm) == {"left_waistline", "right_waistline", "left_hem", "right_hem"}
+        assert lm["left_waistline"][1] == pytest.approx(y_hi)
+        assert lm["left_hem"][1] == pytest.approx(y_lo)
+    else:  # towel: four corners in the collar and hem slots
+        assert set(lm) == {"left_collar", "right_collar", "left_hem", "right_hem"}
+        assert lm["left_collar"][:2] == pytest.approx([v[:, 0].min(), y_hi])
+        assert lm["right_hem"][:2] == pytest.approx([v[:, 0].max(), y_lo])
+
+
+def test_categories_follow_deepfashion() -> None:
+    expected = {"tee": "Tee", "long_sleeve": "Sweater", "tank": "Tank", "shorts": "Shorts", "trousers": "Jeans",
+                "skirt": "Skirt"}  # fmt: skip
+    for kind, name in expected.items():
+        assert make_garment(kind, spacing_m=0.06).category == category_index(name)
+    towel = make_garment("towel", spacing_m=0.06)
+    assert towel.category == NO_CATEGORY and towel.category_type == 2
+
+
+def test_mesh_is_a_valid_sheet() -> None:
+    g = make_garment("tee", spacing_m=0.04)
+    a, b, c = (g.vertices[g.triangles[:, k], :2] for k in range(3))
+    cross = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
+    assert np.all(cross > 0)  # counter-clockwise, front towards +z
+    assert np.array_equal(np.unique(g.triangles), np.arange(g.num_vertices))
+    with pytest.raises(ValueError, match="unknown garment type 'hat'"):
+        make_garment("hat")
+
+
+# --------------------------------------------------------------------------------------------------- folds
+def test_fold_is_rigid_on_the_flap_and_stacks_layers() -> None:
+    g = make_garment("towel", spacing_m=0.05)
+    fold = Fold((0.0, -0.05), (0.0, -1.0), under=False)
+    v = fold_vertices(g.vertices, fold, layer_m=0.006)
+    s = (g.vertices[:, 1] + 0.05) * -1.0
+    far = s > 0.02  # beyond the wrap zone: a mirror image one layer up
+    np.testing.assert_allclose(v[far, 1], -0.05 + s[far] - np.pi * 0.003, atol=1e-9)
+    np.testing.assert_allclose(v[far, 2], 0.006, atol=1e-12)
+    assert np.all(v[s <= 0] == g.vertices[s <= 0])
+    under = fold_vertices(g.vertices, Fold((0.0, -0.05), (0.0, -1.0), under=True), layer_m=0.006)
+    np.testing.assert_allclose(under[far, 2], 0.0, atol=1e-12)
+    np.testing.assert_allclose(under[s <= 0, 2], 0.006, atol=1e-12)
+
+
+def test_named_states_move_the_right_landmarks() -> None:
+    g = make_garment("tee", spacing_m=0.05)
+    hem = [SLOT["left_hem"], SLOT["right_hem"]]
+    collar = [SLOT["left_collar"], SLOT["right_collar"]]
+    v = geometric_state(g, "folded_hem")
+    lv = g.landmark_vertex
+    assert np.all(v[lv[hem], 1] > g.vertices[lv[hem], 1] + 0.1)  # hem corners went up under the body
+    np.testing.assert_allclose(v[lv[collar]], g.vertices[lv[collar]] + [0, 0, v[lv[collar], 2][0]], atol=1e-12)
+    with pytest.raises(ValueError, match="needs physics"):
+        state_folds(g, "crumbled")
+    assert len(state_folds(g, "folded_sleeves")) == 2 and apply_folds(g.vertices, []).shape == g.vertices.shape
+
+
+# -------------------------------------------------------------------------------------------- safety check
+def test_workspace_check_names_the_offending_point() -> None:
+    ws = Workspace()
+    with pytest.raises(WorkspaceError, match=r"place_xyz \(0\.900, 0\.000, 0\.000\).*x=0\.900 not in"):
+        ws.check_pick_place((0, 0, 0), (0.9, 0, 0), 0.1, 0.5)
+    with pytest.raises(WorkspaceError, match="lifted pick waypoint"):
+        ws.check_pick_place((0, 0, 0.5), (0, 0, 0.0), 0.4, 0.5)
+    with pytest.raises(WorkspaceError, match="speed 2.0"):
+        ws.check_pick_place((0, 0, 0), (0.1, 0, 0), 0.1, 2.0)
+    with pytest.raises(ValueError, match="3 finite numbers"):
+        ws.check_pick_place((0, 0), (0.1, 0, 0), 0.1, 0.5)
+
+
+def test_interface_imports_without_mujoco() -> None:
+    code = "import sys, cml.robot, cml.robot.interface; assert 'mujoco' not in sys.modules and 'torch' not in sys.modules"
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+# ----------------------------------------------------------------------------------------------- the world
+@pytest.fixture(scope="module")
+def towel_world():  # type: ignore[no-untyped-def]
+    from cml.robot.sim.world import GarmentWorld
+
+    w = GarmentWorld(make_garment("towel", spacing_m=0.05))
+    yield w
+    w.close()
+
+
+def test_out_of_workspace_pick_place_is_refused_before_moving(towel_world) -> None:  # type: ignore[no-untyped-def]
+    from cml.robot.sim.world import GraspError
+
+    w = towel_world
+    w.reset("flat", settle_s=0.0)
+    before, t0 = w.vertices(), w.sim_time_s
+    with pytest.raises(WorkspaceError, match=r"pick_xyz \(0\.000, -0\.700, 0\.000\) m is outside the workspace"):
+        w.pick_place(np.array([0.0, -0.7, 0.0]), np.array([0.0, 0.0, 0.0]), 0.1)
+    with pytest.raises(GraspError, match="no cloth within"):
+        w.pick_place(np.array([0.5, 0.5, 0.0]), np.array([0.0, 0.0, 0.0]), 0.1)
+    assert w.sim_time_s == t0 and np.array_equal(w.vertices(), before)
+    assert isinstance(w, Robot)
+
+
+def test_pick_place_moves_the_grasped_landmark_to_the_target(towel_world) -> None:  # type: ignore[no-untyped-def]
+    w = towel_world
+    w.reset("flat", settle_s=0.0)
+    slot = SLOT["right_hem"]
+    pick = w.landmarks_xyz()[slot]
+    target = pick + np.array([0.12, -0.08, 0.0])
+    w.pick_place(pick, target, lift_m=0.08)
+    assert w.last_pick is not None and w.last_pick.landmark == slot
+    assert np.linalg.norm(w.landmarks_xyz()[slot] - target) < 0.02
+
+
+def test_rendered_pixels_agree_with_projected_points(towel_world) -> None:  # type: ignore[no-untyped-def]
+    w = towel_world
+    w.reset("flat", settle_s=0.0)
+    for cam in ("top", "oblique"):
+        obs = w.observe(cam)
+        assert obs.mask is not None and obs.landmarks_px is not None and obs.mask.any()
+        uv, z = obs.project(w.vertices())
+        ys, xs = np.nonzero(obs.mask)
+        # The drawn silhouette spans the projected mesh (within a pixel plus the sheet's radius).
+        assert abs(xs.min() - uv[:, 0].min()) < 2.0 and abs(xs.max() - uv[:, 0].max()) < 2.0, cam
+        assert abs(ys.min() - uv[:, 1].min()) < 2.0 and abs(ys.max() - uv[:, 1].max()) < 2.0, cam
+        inner = np.abs(w.vertices()[:, :2]).max(1) < 0.12
+        for (u, v), depth in zip(uv[inner][:20], z[inner][:20], strict=True):
+            assert obs.mask[int(round(v)), int(round(u))]
+            assert obs.depth[int(round(v)), int(round(u))] == pytest.approx(depth, abs=4e-3)
+        lm_uv, _ = obs.project(np.nan_to_num(obs.landmarks_xyz))
+        has = w.garment.has_landmark
+        np.testing.assert_allclose(obs.landmarks_px[has], lm_uv[has], atol=1e-3)
+        assert np.array_equal(obs.landmarks_visible, has.astype(np.uint8)), cam
+
+
+def test_folded_hem_hides_the_hem_landmarks() -> None:
+    from cml.robot.sim.world import GarmentWorld
+
+    w = GarmentWorld(make_garment("tee", spacing_m=0.05))
+    try:
+        w.reset("folded_hem", settle_s=0.0)
+        vis = w.observe("top", depth=False, mask=False).landmarks_visible
+        assert vis is not None
+        assert vis[SLOT["left_hem"]] == 0 and vis[SLOT["right_hem"]] == 0
+        assert np.all(vis[[SLOT[n] for n in ("left_collar", "right_collar", "left_sleeve", "right_sleeve")]] == 1)
+        w.reset("folded_sleeves", settle_s=0.0)
+        vis = w.observe("top", depth=False, mask=False).landmarks_visible
+        assert vis is not None and vis[SLOT["left_sleeve"]] == 0 and vis[SLOT["right_sleeve"]] == 0
+        assert vis[SLOT["left_hem"]] == 1
+        # The same fold laid on top instead of tucked under leaves the hem in view.
+        hem_over = [Fold(f.point_m, f.normal, under=False) for f in state_folds(w.garment, "folded_hem")]
+        w.set_vertices(apply_folds(w.garment.vertices, hem_over) + [0, 0, 0.0021])
+        vis = w.observe("top", depth=False, mask=False).landmarks_visible
+        assert vis is not None and vis[SLOT["left_hem"]] == 1 and vis[SLOT["right_hem"]] == 1
+    finally:
+        w.close()
+
+
+def test_same_seed_same_hashes() -> None:
+    from cml.robot.sim.world import GarmentWorld
+
+    def run(seed: int) -> tuple[str, str]:
+        w = GarmentWorld(make_garment("towel", spacing_m=0.06))
+        try:
+            w.reset("crumbled", seed=seed)
+            return _sha(w.vertices()), _sha(w.observe("oblique", depth=False, mask=False).rgb)
+        finally:
+            w.close()
+
+    first = run(7)
+    assert run(7) == first
+    assert run(8)[0] != first[0]
