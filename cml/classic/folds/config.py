@@ -57,7 +57,8 @@ class FoldConfig:
         crease_inset_px: the crease test samples the flap this far inside the candidate edge (pixels).
         crease_march_px: the crease test marches at most this far perpendicular to the edge (pixels).
         crease_fit_band_px: contour points within this distance of the chosen edge refine the fold line (pixels).
-        pick_margin_px: the pick point is this far inside the flap's free edge (pixels; at most half the flap).
+        pick_margin_px: the pick point is at least this far inside the flap's free edge (pixels) ...
+        pick_depth_frac: ... and at most this fraction of the way from the crease to the free edge (improved).
         focal_px: improved variant: focal length of the depth camera (pixels, principal point at the image
             centre; 525 for Kinect/Xtion-class sensors at 640x480). The place point is the pick mirrored across
             the crease *on the table plane*, which stays exact in oblique views. ``None`` mirrors in the image.
@@ -91,6 +92,7 @@ class FoldConfig:
     crease_march_px: float = 400.0
     crease_fit_band_px: float = 4.0
     pick_margin_px: float = 8.0
+    pick_depth_frac: float = 0.75
     focal_px: float | None = 525.0
 
     def __post_init__(self) -> None:

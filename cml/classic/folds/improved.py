@@ -198,7 +198,7 @@ def detect_folds_improved(
         chosen = int(np.argmin(np.linalg.norm(0.5 * (a + b) - c, axis=1)))
     point, normal = refit_crease(a[chosen], b[chosen], inward[chosen], frame.garment, config)
     timer.lap("crease")
-    # Pick: on the ray whose walk across the flap is longest (the far corner / free edge), a margin inside it.
+    # Pick: on the walk of median length across the flap, pick_depth_frac of the way to its free edge.
     rays = np.where(good[chosen], exit_dist[chosen], np.nan)
     if np.all(np.isnan(rays)):
         rays = exit_dist[chosen]
@@ -206,11 +206,12 @@ def detect_folds_improved(
     if np.all(np.isnan(rays)):
         k, reach = len(rays) // 2, 20.0
     else:
-        k = int(np.nanargmax(rays))
+        finite = np.flatnonzero(np.isfinite(rays))
+        k = int(finite[np.argsort(rays[finite])[len(finite) // 2]])
         reach = float(rays[k]) + config.crease_inset_px
     on_edge = a[chosen] + s[k] * (b[chosen] - a[chosen])
     foot = on_edge - float((on_edge - point) @ normal) * normal
-    pick = foot + normal * max(reach - min(config.pick_margin_px, 0.5 * reach), 1.0)
+    pick = foot + normal * max(min(reach - config.pick_margin_px, config.pick_depth_frac * reach), 1.0)
     tangent = np.array([-normal[1], normal[0]], np.float32)
     if config.focal_px is not None:
         place = reflect_across_line_on_plane(
