@@ -96,7 +96,7 @@ class CameraSpec:
 DEFAULT_CAMERAS: tuple[CameraSpec, ...] = (
     CameraSpec("top", (0.0, 0.0, 1.45), (0.0, 0.0, 0.0), 45.0),
     CameraSpec("oblique", (0.0, -0.95, 1.0), (0.0, 0.0, 0.0), 50.0),
-    CameraSpec("front", (0.0, -1.6, 0.5), (0.0, 0.0, 0.45), 45.0),
+    CameraSpec("front", (0.0, -2.0, 0.6), (0.0, 0.0, 0.55), 45.0),
 )
 
 
