@@ -193,9 +193,17 @@ def watershed_regions(gray: np.ndarray, garment: np.ndarray, config: FoldConfig)
     lut = np.zeros(int(labels.max()) + 1, np.int32)
     lut[present] = np.arange(1, len(present) + 1, dtype=np.int32)
     labels = lut[labels]
-    missing = garment & (labels == 0)
-    if missing.any() and len(present) == 0:
+    if len(present) == 0:
         labels[garment] = 1
+        return labels
+    # Garment pixels the background flood reached join the neighbouring region (grown a pixel at a time).
+    missing = garment & (labels == 0)
+    for _ in range(64):
+        if not missing.any():
+            break
+        grown = cv2.dilate(labels.astype(np.float32), np.ones((3, 3), np.uint8)).astype(np.int32)
+        labels = np.where(missing, grown, labels)
+        missing = garment & (labels == 0)
     return labels
 
 

@@ -41,8 +41,9 @@ def depth_to_metres(depth: np.ndarray, name: str = "depth") -> tuple[np.ndarray,
 def fit_table_plane(depth_m: np.ndarray, valid: np.ndarray, config: FoldConfig) -> np.ndarray:
     """Robust table plane in inverse depth: ``1 / z = a u + b v + c`` (a plane is linear in ``1/z``).
 
-    The garment lies above the table (closer to the camera), so each re-fit keeps the points whose height above
-    the current plane lies in a shrinking band; no camera intrinsics are needed.
+    Each re-fit keeps the points within a band around the current plane that shrinks geometrically from
+    ``10 * plane_inlier_m`` to ``plane_inlier_m`` (never below 3 robust sigmas of the kept heights), then one
+    final fit; cloth above the band drops out. No camera intrinsics are needed.
 
     Args:
         depth_m: (H, W) float32 metres, 0 where invalid.
@@ -60,17 +61,20 @@ def fit_table_plane(depth_m: np.ndarray, valid: np.ndarray, config: FoldConfig) 
     design = np.stack([u, v, np.ones_like(u)], axis=1)
     target = 1.0 / z
     keep = np.ones(len(z), bool)
-    coef = np.zeros(3)
-    for it in range(config.plane_iterations + 1):
+    n_iter = max(config.plane_iterations, 1)
+    for it in range(n_iter):
         if keep.sum() < 3:
-            break
+            keep[:] = True
         coef = np.linalg.lstsq(design[keep], target[keep], rcond=None)[0]
         height = 1.0 / np.maximum(design @ coef, 1e-6) - z
-        frac = 1.0 - it / max(config.plane_iterations, 1)
-        band = config.plane_inlier_m * (1.0 + 9.0 * frac)
-        mad = 1.4826 * np.median(np.abs(height[keep] - np.median(height[keep])))
-        band = max(band, 3.0 * mad) if it < config.plane_iterations else max(config.plane_inlier_m, 2.5 * mad)
+        band = config.plane_inlier_m * 10.0 ** (1.0 - it / max(n_iter - 1, 1))
+        near = np.abs(height) < band
+        if near.sum() > 10:
+            mad = 1.4826 * float(np.median(np.abs(height[near] - np.median(height[near]))))
+            band = max(band, 3.0 * mad)
         keep = np.abs(height) < band
+    if keep.sum() >= 3:
+        coef = np.linalg.lstsq(design[keep], target[keep], rcond=None)[0]
     return coef
 
 

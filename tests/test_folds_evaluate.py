@@ -1,0 +1,105 @@
+"""Fold evaluation: intervals, metrics, the cml-eval-folds CLI, and robustness on the real captures."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cml.classic.folds import generate_scene
+from cml.classic.folds.evaluate import (
+    bootstrap_median_interval,
+    main,
+    markdown_table,
+    run_benchmark,
+    run_real,
+    score_detection,
+    summarise,
+    undirected_angle_deg,
+    wilson_interval,
+)
+from cml.paths import shared_data_root
+
+
+def test_wilson_interval_matches_the_closed_form() -> None:
+    lo, hi = wilson_interval(5, 10)
+    assert lo == pytest.approx(0.2366, abs=1e-4) and hi == pytest.approx(0.7634, abs=1e-4)
+    lo0, hi0 = wilson_interval(0, 30)
+    assert lo0 == 0.0 and hi0 == pytest.approx(0.1135, abs=1e-4)
+    assert all(np.isnan(wilson_interval(0, 0)))
+
+
+def test_bootstrap_interval_brackets_the_median_and_is_seeded() -> None:
+    v = np.random.default_rng(0).normal(10.0, 2.0, 200)
+    lo, hi = bootstrap_median_interval(v)
+    assert lo < np.median(v) < hi and hi - lo < 1.5
+    assert bootstrap_median_interval(v) == (lo, hi)
+    assert bootstrap_median_interval(np.array([np.nan, 3.0, 3.0]))[0] == 3.0
+
+
+def test_do_nothing_scores_the_folded_silhouette() -> None:
+    s = generate_scene("towel_single", 0, seed=0)
+    m = score_detection(s, None, None)
+    folded, unfolded = s.count_folded > 0, s.count_unfolded > 0
+    assert m["iou"] == pytest.approx((folded & unfolded).sum() / (folded | unfolded).sum())
+    assert m["success"] == 0 and np.isnan(m["angle_deg"])
+
+
+def test_pick_off_the_flap_moves_nothing() -> None:
+    s = generate_scene("towel_single", 0, seed=0)
+    ys, xs = np.nonzero(s.garment & ~s.flap)
+    pick = np.array([xs[0], ys[0]], np.float64)
+    m = score_detection(s, pick, pick + 50 * s.unfold_dir_px)
+    assert m["pick_on_flap"] == 0 and m["iou"] == pytest.approx(score_detection(s, None, None)["iou"])
+    assert m["angle_deg"] < 10  # the direction is still scored
+
+
+def test_undirected_angle() -> None:
+    assert undirected_angle_deg(np.array([1.0, 0.0]), np.array([-1.0, 0.0])) == pytest.approx(0.0)
+    assert undirected_angle_deg(np.array([1.0, 0.0]), np.array([1.0, 1.0])) == pytest.approx(45.0)
+
+
+def test_summary_rows_and_table() -> None:
+    records = run_benchmark(2, seed=0, scene_types=["towel_single"], methods=("improved", "do-nothing"))
+    assert len(records) == 4
+    rows = summarise(records)
+    assert {(r["scene_type"], r["method"]) for r in rows} == {
+        ("towel_single", "improved"), ("towel_single", "do-nothing"), ("all", "improved"), ("all", "do-nothing")
+    }
+    table = markdown_table(rows)
+    assert table.splitlines()[0].startswith("| scene_type | method | n |") and "| do-nothing | 2 | — |" in table
+
+
+def test_cli_writes_metrics_and_table(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["--n", "1", "--types", "tee_single", "--no-real", "--out", str(tmp_path)]) == 0
+    printed = capsys.readouterr().out
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["n_per_type"] == 1
+    methods = {r["method"] for r in metrics["by_scene_type"]}
+    assert methods == {"paper", "improved", "do-nothing", "paper+oracle", "improved+oracle"}
+    table = (tmp_path / "table.md").read_text()
+    assert "| tee_single | paper | 1 |" in table and "| tee_single | paper | 1 |" in printed
+    assert (tmp_path / "gallery_synthetic.png").stat().st_size > 10_000
+
+
+def test_cli_rejects_unknown_scene_type(tmp_path: Path) -> None:
+    with pytest.raises(SystemExit):
+        main(["--types", "hat_single", "--out", str(tmp_path)])
+
+
+@pytest.mark.data
+def test_real_captures_get_a_pick_and_place_on_the_table(tmp_path: Path) -> None:
+    root = shared_data_root()
+    if not (root / "uc3m-textiles").is_dir():
+        pytest.skip(f"real captures not found under {root} (set CML_SHARED_DATA)")
+    real = run_real(root, tmp_path, tile_px=160)
+    names = [c["name"] for c in real["captures"]]
+    assert len([n for n in names if not n.startswith("ctu_")]) == 29
+    assert real["all_pick_place_on_table"]
+    for method in ("paper", "improved"):
+        assert (tmp_path / f"gallery_real_{method}.png").is_file()
+    if (root / "ctu-samples" / "cloA02321.yaml").is_file():
+        ctu = real["ctu"]
+        assert ctu is not None and len(ctu["improved"]["angle_to_fold_normals_deg"]) == 2
