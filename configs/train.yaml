@@ -31,6 +31,8 @@ train:
   log_every_steps: 10
   grad_clip_norm: null
   val_images: 8           # validation images drawn into TensorBoard each epoch
+  sync_batchnorm: true    # under DDP on GPU; SyncBatchNorm does not run on CPU, where statistics stay per rank
+  dump_grads: null        # path: save the first step's gradients (DDP/one-process parity checks)
 
 loss:
   _target_: cml.models.losses.LandmarkCategoryLoss

@@ -12,9 +12,10 @@ import numpy as np
 from cml.data.tables import LANDMARK_KEYS, category_index
 
 
-def write_inlab_dataset(root: Path, n: int = 12, size: int = 96, seed: int = 0, splits: tuple[str, ...] = ("train",
-                        "train", "val")) -> Path:  # fmt: skip
-    """Draw ``n`` tee/trouser silhouettes with their 8 landmarks; writes ``info.csv``, ``images/``, ``manifest.json``."""
+def write_inlab_dataset(
+    root: Path, n: int = 12, size: int = 96, seed: int = 0, splits: tuple[str, ...] = ("train", "train", "val")
+) -> Path:
+    """Draw ``n`` tee/trouser silhouettes with their landmarks; writes ``info.csv``, ``images/``, ``manifest.json``."""
     rng = np.random.default_rng(seed)
     (root / "images").mkdir(parents=True, exist_ok=True)
     cols = ["image_name", "x_1", "y_1", "x_2", "y_2", "evaluation_status", "category_label", "category_name",

@@ -21,19 +21,23 @@ def resolve_path(path: str | Path) -> Path:
     return Path(path).expanduser().resolve()
 
 
-def read_split(data_cfg: DictConfig, split: str | None, report: ProblemReport | None = None) -> list[Annotation]:
-    """Annotation records of one split of the configured dataset (``split=None``: all of it)."""
+def read_all(data_cfg: DictConfig, report: ProblemReport | None = None) -> list[Annotation]:
+    """Every annotation record of the configured dataset (read once; bad records go to ``report``)."""
     root = resolve_path(data_cfg.root)
     if not root.exists():
         raise FileNotFoundError(f"dataset root {root} does not exist (data.root={data_cfg.root})")
     return read_dataset(
         root,
         format=data_cfg.format,
-        split=split,
         left_right=data_cfg.get("left_right"),
         report=report,
         on_error=data_cfg.get("on_error", "raise"),
     )
+
+
+def select_split(annotations: list[Annotation], split: str | None) -> list[Annotation]:
+    """The records of one split (``None``: all of them)."""
+    return list(annotations) if split is None else [a for a in annotations if a.split == split]
 
 
 def make_dataset(

@@ -22,7 +22,7 @@ CHECKPOINT_FORMAT = "cml.checkpoint/1"
 
 def rng_state() -> dict[str, Any]:
     """Every RNG the training loop draws from, as tensors and plain containers."""
-    np_state = np.random.get_state()
+    np_state = np.random.get_state()  # noqa: NPY002 - third-party code may draw from the legacy global state
     state: dict[str, Any] = {
         "torch": torch.get_rng_state(),
         "numpy": {"key": np_state[0], "state": torch.from_numpy(np_state[1].astype(np.int64)), "pos": np_state[2],
@@ -37,8 +37,8 @@ def rng_state() -> dict[str, Any]:
 def set_rng_state(state: dict[str, Any]) -> None:
     torch.set_rng_state(state["torch"])
     n = state["numpy"]
-    np.random.set_state((n["key"], n["state"].numpy().astype(np.uint32), int(n["pos"]), int(n["has_gauss"]),
-                         float(n["gauss"])))  # fmt: skip
+    legacy = (n["key"], n["state"].numpy().astype(np.uint32), int(n["pos"]), int(n["has_gauss"]), float(n["gauss"]))
+    np.random.set_state(legacy)  # noqa: NPY002
     random.setstate(_python_state_from_plain(state["python"]))
     if "cuda" in state and torch.cuda.is_available():
         torch.cuda.set_rng_state_all(state["cuda"])
@@ -88,7 +88,8 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     except Exception as e:  # truncated zip, pickle error, ...
         raise ValueError(f"{path}: not a readable checkpoint ({type(e).__name__}: {e})") from e
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path}: not a cml checkpoint (format {state.get('format') if isinstance(state, dict) else '?'})")
+        found = state.get("format") if isinstance(state, dict) else type(state).__name__
+        raise ValueError(f"{path}: not a cml checkpoint (format {found!r}, expected {CHECKPOINT_FORMAT!r})")
     return state
 
 

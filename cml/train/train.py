@@ -36,7 +36,7 @@ from cml.data.errors import ProblemReport
 from cml.data.tables import LANDMARK_SHORT, NO_CATEGORY
 from cml.models.network import LandmarkCategoryNet
 from cml.train import checkpoint as ckpt
-from cml.train.builders import build_model, make_dataset, model_kwargs, read_split
+from cml.train.builders import build_model, make_dataset, model_kwargs, read_all, select_split
 from cml.train.distributed import DistInfo, all_reduce_sum, broadcast_flag, cleanup_distributed, init_distributed
 from cml.train.evaluate import Predictions, denormalize, make_loader, predict, score, torch_forward
 from cml.train.sampler import EpochSampler
@@ -68,7 +68,7 @@ def resolve_device(name: str) -> torch.device:
 
 def seed_everything(seed: int) -> None:
     random.seed(seed)
-    np.random.seed(seed % 2**32)
+    np.random.seed(seed % 2**32)  # noqa: NPY002 - seeds the legacy global state third-party code uses
     torch.manual_seed(seed)
 
 
@@ -103,8 +103,16 @@ def _train(cfg: DictConfig, out_dir: Path, device: torch.device, info: DistInfo)
         (out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
 
     report = ProblemReport()
-    train_ds = make_dataset(cfg, read_split(cfg.data, cfg.data.get("train_split"), report), train=True)
-    val_ds = make_dataset(cfg, read_split(cfg.data, cfg.data.get("val_split"), report), train=False)
+    annotations = read_all(cfg.data, report)
+    train_anns = select_split(annotations, cfg.data.get("train_split"))
+    val_anns = select_split(annotations, cfg.data.get("val_split"))
+    if not train_anns or not val_anns:
+        raise ValueError(
+            f"{cfg.data.root}: {len(train_anns)} training and {len(val_anns)} validation samples "
+            f"(splits {cfg.data.get('train_split')!r} / {cfg.data.get('val_split')!r}); both must be non-empty"
+        )
+    train_ds = make_dataset(cfg, train_anns, train=True)
+    val_ds = make_dataset(cfg, val_anns, train=False)
     model = build_model(cfg).to(device)
     loss_fn: nn.Module = instantiate(cfg.loss).to(device)
     has_categories = any(a.category != NO_CATEGORY for a in train_ds.annotations)
@@ -138,47 +146,29 @@ def _train(cfg: DictConfig, out_dir: Path, device: torch.device, info: DistInfo)
                 ckpt.set_rng_state(resume_blob["rng"][min(info.rank, len(resume_blob["rng"]) - 1)])
                 resume_blob = None
             net: nn.Module = model
+            if info.enabled and device.type == "cuda" and cfg.train.get("sync_batchnorm", True):
+                # SyncBatchNorm is GPU-only; on CPU (gloo) batch statistics stay per rank.
+                net = nn.SyncBatchNorm.convert_sync_batchnorm(model)
             if info.enabled:
-                net = DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None)
+                net = DistributedDataParallel(net, device_ids=[device.index] if device.type == "cuda" else None)
             max_epochs = int(cfg.train.max_epochs)
+            finished, reason = True, ""
             while not state.stage_done and state.epoch < max_epochs:
-                finished_epoch, reason = _run_epoch(
+                finished, reason = _run_epoch(
                     cfg, net, model, loss_fn, optimizer, scheduler, train_ds, state, info, device, ckpt_dir, writer,
                     stage, start_time, report,
                 )  # fmt: skip
-                if not finished_epoch:
-                    stopped_early_reason = reason
+                if finished:
+                    last_metrics = _end_epoch(
+                        cfg, model, optimizer, scheduler, val_ds, state, info, device, ckpt_dir, out_dir, writer,
+                        stage, has_categories,
+                    )  # fmt: skip
+                if reason:
                     break
-                pred = _validate(model, val_ds, cfg, device)
-                ne, topk, _ = score(pred, swap_if_better=False)
-                monitored = ne.average
-                if stage == "whole" and has_categories and topk is not None:
-                    monitored = 1.0 - topk[1]
-                last_metrics = {"val_ne": float(ne.average), "stage": float(state.stage_index)}
-                if topk is not None:
-                    last_metrics.update({f"val_top{k}": float(v) for k, v in topk.items()})
-                improved = monitored < state.best - 1e-9
-                state.best = min(state.best, monitored)
-                state.bad_epochs = 0 if improved else state.bad_epochs + 1
-                _log_epoch(writer, state, ne, topk, optimizer, pred, model, val_ds, cfg)
-                _append_history(state, "val_ne", state.global_epoch, float(ne.average))
-                if topk is not None:
-                    _append_history(state, "val_top1", state.global_epoch, float(topk[1]))
-                state.epoch += 1
-                state.global_epoch += 1
-                state.step_in_epoch = 0
-                patience = int(cfg.train.early_stopping_patience)
-                stop = bool(patience and state.bad_epochs >= patience)
-                state.stage_done = broadcast_flag(stop, info, device)
-                if info.is_main:
-                    blob = _checkpoint_blob(cfg, model, optimizer, scheduler, state, info)
-                    ckpt.save_checkpoint(ckpt_dir / f"epoch_{state.global_epoch:03d}.pt", blob)
-                    ckpt.save_checkpoint(ckpt_dir / "last.pt", blob)
-                    if improved:
-                        ckpt.save_checkpoint(ckpt_dir / f"best_{stage}.pt", blob)
-                        ckpt.save_checkpoint(ckpt_dir / "best.pt", blob)
-                    _write_history(out_dir, state)
-            if stopped_early_reason:
+            if reason:
+                stopped_early_reason = reason
+                if not finished:  # stopped mid-epoch: report the model as it was left
+                    last_metrics, _ = _val_metrics(model, val_ds, cfg, device, state)
                 break
             state.stage_index += 1
             state.epoch = 0
@@ -199,6 +189,50 @@ def _train(cfg: DictConfig, out_dir: Path, device: torch.device, info: DistInfo)
     if stopped_early_reason:
         result["stopped"] = 1.0
     return result
+
+
+def _val_metrics(
+    model: LandmarkCategoryNet, val_ds: LandmarkDataset, cfg: DictConfig, device: torch.device, state: TrainState
+) -> tuple[dict[str, float], tuple[Predictions, Any, dict[int, float] | None]]:
+    pred = _validate(model, val_ds, cfg, device)
+    ne, topk, _ = score(pred, swap_if_better=False)
+    metrics = {"val_ne": float(ne.average), "stage": float(state.stage_index)}
+    if topk is not None:
+        metrics.update({f"val_top{k}": float(v) for k, v in topk.items()})
+    return metrics, (pred, ne, topk)
+
+
+def _end_epoch(
+    cfg: DictConfig, model: LandmarkCategoryNet, optimizer: torch.optim.Optimizer, scheduler: Any,
+    val_ds: LandmarkDataset, state: TrainState, info: DistInfo, device: torch.device, ckpt_dir: Path, out_dir: Path,
+    writer: Any, stage: str, has_categories: bool,
+) -> dict[str, float]:  # fmt: skip
+    """Validate, log, update early stopping, and checkpoint (epoch file, last, best)."""
+    metrics, (pred, ne, topk) = _val_metrics(model, val_ds, cfg, device, state)
+    monitored = float(ne.average)
+    if stage == "whole" and has_categories and topk is not None:
+        monitored = 1.0 - float(topk[1])
+    improved = monitored < state.best - 1e-9
+    state.best = min(state.best, monitored)
+    state.bad_epochs = 0 if improved else state.bad_epochs + 1
+    _log_epoch(writer, state, ne, topk, optimizer, pred, model, val_ds, cfg)
+    _append_history(state, "val_ne", state.global_epoch + 1, float(ne.average))
+    if topk is not None:
+        _append_history(state, "val_top1", state.global_epoch + 1, float(topk[1]))
+    state.epoch += 1
+    state.global_epoch += 1
+    state.step_in_epoch = 0
+    patience = int(cfg.train.early_stopping_patience)
+    state.stage_done = broadcast_flag(bool(patience and state.bad_epochs >= patience), info, device)
+    blob = _checkpoint_blob(cfg, model, optimizer, scheduler, state, info)  # collective under DDP
+    if info.is_main:
+        ckpt.save_checkpoint(ckpt_dir / f"epoch_{state.global_epoch:03d}.pt", blob)
+        ckpt.save_checkpoint(ckpt_dir / "last.pt", blob)
+        if improved:
+            ckpt.save_checkpoint(ckpt_dir / f"best_{stage}.pt", blob)
+            ckpt.save_checkpoint(ckpt_dir / "best.pt", blob)
+        _write_history(out_dir, state)
+    return metrics
 
 
 def _find_resume(resume: str, ckpt_dir: Path) -> dict[str, Any] | None:
@@ -258,6 +292,7 @@ def _run_epoch(
 ) -> tuple[bool, str]:  # fmt: skip
     """One epoch (from ``state.step_in_epoch``). Returns ``(finished, reason it stopped early)``."""
     loader = _train_loader(cfg, ds, state, info)
+    steps_per_epoch = -(-len(ds) // info.world_size) // max(1, int(cfg.train.batch_size) // info.world_size)
     net.train()
     amp = bool(cfg.amp) and device.type == "cuda"
     scaler = torch.amp.GradScaler("cuda", enabled=amp)
@@ -273,9 +308,14 @@ def _run_epoch(
         with torch.autocast(device_type=device.type, dtype=torch.float16, enabled=amp):
             outputs = net(targets["image"])
         losses = loss_fn({k: v.float() for k, v in outputs.items()}, targets)
+        logged = {k: float(v.detach()) for k, v in losses.items()}
         loss = _distributed_loss(losses, loss_fn, targets, info) if info.enabled else losses["loss"]
         optimizer.zero_grad(set_to_none=True)
         scaler.scale(loss).backward()
+        if cfg.train.get("dump_grads") and state.global_step == 0 and info.is_main:
+            # gradient parity checks (DDP vs one process): the first step's (all-reduced) gradients
+            grads = {n: p.grad.detach().cpu().clone() for n, p in model.named_parameters() if p.grad is not None}
+            torch.save(grads, Path(cfg.train.dump_grads))
         if cfg.train.grad_clip_norm:
             scaler.unscale_(optimizer)
             torch.nn.utils.clip_grad_norm_(model.parameters(), float(cfg.train.grad_clip_norm))
@@ -284,12 +324,12 @@ def _run_epoch(
         state.global_step += 1
         state.step_in_epoch += 1
         if writer is not None and state.global_step % max(1, int(cfg.train.log_every_steps)) == 0:
-            for k, v in losses.items():
-                writer.add_scalar(f"train/{k}", float(v), state.global_step)
+            for k, v in logged.items():
+                writer.add_scalar(f"train/{k}", v, state.global_step)
             writer.add_scalar("train/lr", optimizer.param_groups[0]["lr"], state.global_step)
-            _append_history(state, "train_loss", state.global_step, float(losses["loss"]))
+            _append_history(state, "train_loss", state.global_step, logged["loss"])
         if hasattr(bar, "set_postfix"):
-            bar.set_postfix(loss=f"{float(losses['loss']):.4f}")
+            bar.set_postfix(loss=f"{logged['loss']:.4f}")
         reason = ""
         if max_steps is not None and state.global_step >= int(max_steps):
             reason = "max_steps"
@@ -303,9 +343,13 @@ def _run_epoch(
             if info.is_main:
                 ckpt.save_checkpoint(ckpt_dir / "last.pt", blob)
         if reason:
+            if state.step_in_epoch >= steps_per_epoch:
+                break  # the stop fell on the epoch's last step: finish the epoch normally
             return False, reason
+    else:
+        reason = ""
     scheduler.step()
-    return True, ""
+    return True, reason
 
 
 def _distributed_loss(

@@ -1,0 +1,193 @@
+"""Training: config composition, a real 2-step run, exact resume after SIGKILL, atomic checkpoints, torchrun DDP."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_module
+from omegaconf import DictConfig
+
+from cml.train import checkpoint as ckpt
+from cml.train.train import train
+from tests.fixtures import write_inlab_dataset
+
+EXPERIMENTS = ["demo", "df_none", "df_rotation", "df_elastic", "df_rotation_elastic", "liu_lu_df", "ctu_train"]
+VENV_BIN = Path(sys.executable).parent
+
+
+def tiny_overrides(root: Path, out: Path, *extra: str) -> list[str]:
+    return [
+        f"out_dir={out}", f"data.root={root}", "data.train_split=train", "data.val_split=val",
+        "model.input_size=64", "+model.width_mult=0.125", "train.batch_size=4", "train.num_workers=0",
+        "train.max_epochs=2", "train.val_images=2", *extra,
+    ]  # fmt: skip
+
+
+def compose_cfg(overrides: list[str]) -> DictConfig:
+    with initialize_config_module(config_module="cml.configs", version_base="1.3"):
+        return compose(config_name="train", overrides=overrides)
+
+
+@pytest.fixture(scope="module")
+def tiny_data(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return write_inlab_dataset(tmp_path_factory.mktemp("tiny"), n=12, size=96)
+
+
+@pytest.mark.parametrize("experiment", EXPERIMENTS)
+def test_every_experiment_composes(experiment: str) -> None:
+    cfg = compose_cfg([f"experiment={experiment}", "out_dir=/tmp/unused"])
+    assert cfg.task_name == experiment
+    assert cfg.model._target_ == "cml.models.build_model"
+    assert cfg.optim.optimizer.lr == pytest.approx(2e-4) and cfg.optim.scheduler.gamma == pytest.approx(0.8)
+    assert list(cfg.train.stages) == ["landmarks", "whole"]
+    if experiment.startswith("df_"):
+        assert cfg.model.name == "cml_vgg16_orn" and cfg.model.input_size == 224 and cfg.data.format == "deepfashion"
+        assert cfg.train.batch_size == 32 and cfg.train.max_epochs == 50 and cfg.train.early_stopping_patience == 5
+        aug = experiment.removeprefix("df_")
+        assert (cfg.augment.rotation is not None) == ("rotation" in aug)
+        assert (cfg.augment.elastic is not None) == ("elastic" in aug)
+
+
+def test_two_step_train_writes_checkpoints_and_tensorboard(tiny_data: Path, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    cfg = compose_cfg(tiny_overrides(tiny_data, out, "train.max_steps=2", "train.stages=[landmarks]"))
+    result = train(cfg)
+    assert result["global_step"] == 2
+    # epoch 0 finished (2 steps of 4 = 8 train samples) and was validated
+    assert 0 < result["val_ne"] < 2
+    state = ckpt.load_checkpoint(out / "checkpoints" / "last.pt")
+    assert state["global_step"] == 2 and state["model_kwargs"]["name"] == "small"
+    events = list((out / "tb").glob("events.out.tfevents.*"))
+    assert events and events[0].stat().st_size > 0
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(out / "tb"))
+    acc.Reload()
+    assert "val/ne_avg" in acc.Tags()["scalars"] and "val/landmarks" in acc.Tags()["images"]
+    assert json.loads((out / "data_report.json").read_text())["bad"] == 0
+
+
+def _train_cmd(root: Path, out: Path, *extra: str) -> list[str]:
+    return [str(VENV_BIN / "cml-train"), *tiny_overrides(root, out, "train.checkpoint_every_steps=1", *extra)]
+
+
+def _env() -> dict[str, str]:
+    return {**os.environ, "OMP_NUM_THREADS": "1", "CML_NO_PROGRESS": "1", "PYTHONUNBUFFERED": "1"}
+
+
+def test_resume_after_sigkill_is_bitwise_identical(tiny_data: Path, tmp_path: Path) -> None:
+    ref, cut = tmp_path / "ref", tmp_path / "cut"
+    subprocess.run(_train_cmd(tiny_data, ref), check=True, env=_env(), capture_output=True, timeout=300)
+    proc = subprocess.Popen(_train_cmd(tiny_data, cut), env=_env(), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)  # fmt: skip
+    last = cut / "checkpoints" / "last.pt"
+    killed_at = None
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline and proc.poll() is None:
+        try:
+            state = ckpt.load_checkpoint(last)
+        except (ValueError, FileNotFoundError):
+            time.sleep(0.02)
+            continue
+        if state["state"]["step_in_epoch"] == 1 and state["global_step"] >= 3:  # mid-epoch of the 2nd epoch
+            proc.send_signal(signal.SIGKILL)
+            killed_at = state["global_step"]
+            break
+        time.sleep(0.02)
+    proc.wait(timeout=30)
+    assert killed_at is not None, "the run finished before it could be killed mid-epoch"
+    assert proc.returncode == -signal.SIGKILL
+    done = subprocess.run(_train_cmd(tiny_data, cut, "resume=auto"), env=_env(), capture_output=True, text=True,
+                          timeout=300)  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "resuming from" in done.stdout
+    a = ckpt.load_checkpoint(ref / "checkpoints" / "last.pt")
+    b = ckpt.load_checkpoint(last)
+    assert a["global_step"] == b["global_step"] == 8
+    assert a["model"].keys() == b["model"].keys()
+    for k in a["model"]:
+        assert torch.equal(a["model"][k], b["model"][k]), k
+    for ga, gb in zip(a["optimizer"]["state"].values(), b["optimizer"]["state"].values(), strict=True):
+        assert torch.equal(ga["exp_avg"], gb["exp_avg"])
+
+
+def test_half_written_checkpoint_is_never_loaded(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    d = tmp_path / "checkpoints"
+    good = {"model": {"w": torch.arange(4.0)}, "global_step": 5}
+    ckpt.save_checkpoint(d / "epoch_001.pt", good)
+    ckpt.save_checkpoint(d / "last.pt", good)
+    # a crash in the middle of writing leaves the previous file whole and no temporary behind
+    real_save = torch.save
+
+    def crash(obj: object, f: object, *a: object, **k: object) -> None:
+        real_save({"partial": torch.zeros(1000)}, f)  # type: ignore[arg-type]
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(torch, "save", crash)
+    with pytest.raises(KeyboardInterrupt):
+        ckpt.save_checkpoint(d / "last.pt", {"model": {"w": torch.zeros(4)}, "global_step": 6})
+    monkeypatch.setattr(torch, "save", real_save)
+    assert torch.equal(ckpt.load_checkpoint(d / "last.pt")["model"]["w"], torch.arange(4.0))
+    assert sorted(p.name for p in d.iterdir()) == ["epoch_001.pt", "last.pt"]
+    # a truncated file (copied half-way, disk full) is skipped in favour of the newest whole one
+    data = (d / "last.pt").read_bytes()
+    ckpt.save_checkpoint(d / "epoch_002.pt", {"model": {"w": torch.ones(4)}, "global_step": 9})
+    (d / "epoch_002.pt").write_bytes(data[: len(data) // 2])
+    with pytest.raises(ValueError, match="epoch_002.pt: not a readable checkpoint"):
+        ckpt.load_checkpoint(d / "epoch_002.pt")
+    found = ckpt.latest_checkpoint(d)
+    assert found is not None and found[0].name == "last.pt" and found[1]["global_step"] == 5
+
+
+@pytest.mark.skipif(not (VENV_BIN / "torchrun").exists(), reason="torchrun not installed")
+def test_torchrun_two_processes_match_one_process_gradients(tiny_data: Path, tmp_path: Path) -> None:
+    # No batch norm (its statistics are per rank on CPU: SyncBatchNorm is GPU-only) and no dropout, so the global
+    # batch defines the gradient exactly.
+    common = ["train.max_steps=1", "train.stages=[landmarks]", "+model.batch_norm=false", "+model.dropout=0.0",
+              "augment=none"]  # fmt: skip
+    one = tmp_path / "one"
+    r1 = subprocess.run(
+        [str(VENV_BIN / "cml-train"), *tiny_overrides(tiny_data, one, *common, f"train.dump_grads={tmp_path}/g1.pt")],
+        env=_env(), capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert r1.returncode == 0, r1.stderr[-2000:]
+    two = tmp_path / "two"
+    r2 = subprocess.run(
+        [str(VENV_BIN / "torchrun"), "--standalone", "--nproc_per_node=2", "--no-python", str(VENV_BIN / "cml-train"),
+         *tiny_overrides(tiny_data, two, *common, f"train.dump_grads={tmp_path}/g2.pt")],
+        env=_env(), capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert r2.returncode == 0, r2.stderr[-3000:]
+    g1, g2 = torch.load(tmp_path / "g1.pt"), torch.load(tmp_path / "g2.pt")
+    assert g1.keys() == g2.keys() and len(g1) > 10
+    worst = max(float((g1[k] - g2[k]).abs().max()) for k in g1)
+    assert worst < 1e-5, worst
+    assert any(float(g.abs().max()) > 1e-4 for g in g1.values())  # not trivially zero
+    # rank 0 alone wrote the checkpoint and the events
+    assert (two / "checkpoints" / "last.pt").is_file() and len(list((two / "tb").glob("events.*"))) == 1
+
+
+def test_corrupt_samples_are_skipped_and_reported(tiny_data: Path, tmp_path: Path) -> None:
+    root = tmp_path / "corrupt"
+    shutil.copytree(tiny_data, root)
+    (root / "images" / "g0000.png").write_bytes(b"not a png")
+    lines = (root / "info.csv").read_text().splitlines()
+    fields = lines[3].split(",")
+    fields[1] = "nan"  # x_1 of the third data row (line 4)
+    lines[3] = ",".join(fields)
+    (root / "info.csv").write_text("\n".join(lines) + "\n")
+    out = tmp_path / "run"
+    result = train(compose_cfg(tiny_overrides(root, out, "train.max_steps=2", "train.stages=[landmarks]")))
+    report = json.loads((out / "data_report.json").read_text())
+    assert report["bad"] == 2 == result["skipped_samples"]
+    where = " ".join(e["where"] for e in report["errors"])
+    assert "g0000.png" in where and "info.csv:4" in where
