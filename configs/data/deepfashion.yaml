@@ -8,4 +8,6 @@ test_split: test
 heatmap_size: ${model.input_size}
 sigma: 3.0              # heatmap pixels
 bbox_enlarge: 1.0
-on_error: skip          # skip bad samples and report them at the end (raise = stop at the first)
+on_error: skip
+swap_if_better: false
+cross_dataset: false          # skip bad samples and report them at the end (raise = stop at the first)

@@ -9,3 +9,5 @@ heatmap_size: ${model.input_size}
 sigma: 3.0
 bbox_enlarge: 1.1
 on_error: skip
+swap_if_better: true    # score both left/right orders per image, keep the lower (the original evaluation)
+cross_dataset: true     # category top-k with logits masked to the categories this set can map to

@@ -9,3 +9,5 @@ heatmap_size: ${model.input_size}
 sigma: 3.0
 bbox_enlarge: 1.1
 on_error: skip
+swap_if_better: false
+cross_dataset: false

@@ -1,0 +1,18 @@
+# cml-eval: evaluate a checkpoint or an ONNX file on a configured dataset.
+defaults:
+  - _self_
+  - paths: default
+  - model: small          # only used for data sizes when neither checkpoint nor ONNX says (never for weights)
+  - data: inlab
+  - hydra: default
+
+task_name: eval
+seed: 0
+checkpoint: null          # path to a cml checkpoint (.pt)
+onnx: null                # or path to an exported ONNX model (evaluated with onnxruntime)
+name: null                # row name in the tables (default: the file name)
+split: ${data.test_split}
+out_dir: outputs/eval/${data.format}
+batch_size: 16
+gallery_size: 12
+device: auto
