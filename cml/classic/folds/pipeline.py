@@ -70,7 +70,6 @@ class Frame:
         depth_m: (H, W) float32 metres, 0 invalid.
         valid: (H, W) bool.
         height_m: (H, W) float32 metres above the fitted table plane (0 invalid).
-        height_smooth_m: (H, W) float32, ``height_m`` averaged over valid pixels in ``smooth_px`` windows.
         garment: (H, W) bool.
         polygon: (N, 2) float32 closed RDP polygon.
         table: (H, W) bool.
@@ -80,7 +79,6 @@ class Frame:
     depth_m: np.ndarray
     valid: np.ndarray
     height_m: np.ndarray
-    height_smooth_m: np.ndarray
     garment: np.ndarray
     polygon: np.ndarray
     table: np.ndarray
@@ -113,21 +111,22 @@ def front_end(
     check_rgb(rgb, depth_m.shape)
     coef = fit_table_plane(depth_m, valid, config)
     height_m = height_above_plane(depth_m, valid, coef)
-    height_smooth = masked_box_mean(height_m, valid, config.smooth_px)
+    garment = None
     if oracle_garment is not None:
         garment = oracle_garment.astype(bool)
     elif background == "hsv":
         assert rgb is not None
-        garment = garment_mask_hsv(rgb, config)
+        off_table = valid & (np.abs(height_m) > config.table_band_m)
+        garment = garment_mask_hsv(rgb, config, allowed=~off_table)
         if garment.sum() < config.min_garment_frac * garment.size:
-            garment = garment_mask_depth(height_smooth, valid, config)
-    else:
-        garment = garment_mask_depth(height_smooth, valid, config)
+            garment = None  # no cloth colour in view: fall back to depth
+    if garment is None:
+        garment = garment_mask_depth(masked_box_mean(height_m, valid, config.smooth_px), valid, config)
     table = table_mask(height_m, valid, garment, config)
     timer.lap("background")
     polygon = contour_polygon(garment, config)
     timer.lap("polygon")
-    return Frame(depth_m, valid, height_m, height_smooth, garment, polygon, table, coef)
+    return Frame(depth_m, valid, height_m, garment, polygon, table, coef)
 
 
 def grayscale_height(frame: Frame, config: FoldConfig) -> np.ndarray:

@@ -131,15 +131,19 @@ def clean_mask(mask: np.ndarray, config: FoldConfig) -> np.ndarray:
     return largest_component(m8 > 0)
 
 
-def garment_mask_hsv(rgb: np.ndarray, config: FoldConfig) -> np.ndarray:
+def garment_mask_hsv(rgb: np.ndarray, config: FoldConfig, allowed: np.ndarray | None = None) -> np.ndarray:
     """Cloth on a white table from an RGB view: saturated or dark pixels, cleaned. Returns (H, W) bool.
 
     Args:
         rgb: (H, W, 3) uint8 RGB.
         config: uses ``hsv_min_saturation``, ``hsv_max_value``, ``open_px``, ``close_px``.
+        allowed: optional (H, W) bool where cloth may be (e.g. not far off the table plane: a dark floor or
+            wall beyond the table edge is not cloth).
     """
     hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
     cloth = (hsv[..., 1] >= config.hsv_min_saturation) | (hsv[..., 2] <= config.hsv_max_value)
+    if allowed is not None:
+        cloth &= allowed
     return clean_mask(cloth, config)
 
 
