@@ -3,18 +3,24 @@
 Prints Markdown tables of medians. For each configuration (paper ``cml_vgg16_orn`` at 224, CPU-size ``small`` at
 128): forward latency at batch 1 and throughput at batch 16 in eager mode (as trained: A-ORConv banks rebuilt each
 call), eager with the banks folded into plain convolutions, and onnxruntime on the exported file, with the ratio
-eager / onnxruntime. Then one training step (forward + backward + SGD step) per configuration, run in a fresh
-subprocess so that its peak memory can be read as the growth of ``resource.getrusage(RUSAGE_SELF).ru_maxrss``
-(peak resident set size) from just before the first step.
+eager / onnxruntime. Then one training step (forward + backward + SGD step with momentum) per configuration, in a
+fresh subprocess: the step time is the median over steps after the first; the memory is the growth of the process's
+peak resident set size during the first step (Linux ``VmHWM`` in ``/proc/self/status``, reset through
+``/proc/self/clear_refs`` just before it) over the resident size before it (model and batch already allocated). It
+therefore counts a step's activations and temporaries plus the gradients and momentum buffers (2 × the parameters)
+created by that step.
 
-Usage: ``python benchmarks/bench_network.py [--repeats 5] [--paper-train-batch 4] [--only small]``.
+The machine is shared with other jobs: the load average is printed with the tables, and the forward variants are
+timed round-robin so that load changes hit them alike.
+
+Usage: ``python benchmarks/bench_network.py [--repeats 5] [--threads N] [--paper-train-batch 4] [--only small]``.
 """
 
 from __future__ import annotations
 
 import argparse
 import multiprocessing as mp
-import resource
+import os
 import statistics
 import tempfile
 import time
@@ -35,16 +41,19 @@ CONFIGS: dict[str, dict[str, Any]] = {
 }
 
 
-def median_time(fn: Callable[[], object], repeats: int, warmup: int = 1) -> float:
-    """Median wall time of ``fn()`` in seconds over ``repeats`` calls after ``warmup`` calls."""
+def interleaved_medians(fns: list[Callable[[], object]], repeats: int, warmup: int = 1) -> list[float]:
+    """Median wall time (s) of each function, timed round-robin (one call of each per round) so that a change of
+    machine load during the run affects every variant alike."""
     for _ in range(warmup):
-        fn()
-    times = []
+        for fn in fns:
+            fn()
+    times: list[list[float]] = [[] for _ in fns]
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+        for i, fn in enumerate(fns):
+            t0 = time.perf_counter()
+            fn()
+            times[i].append(time.perf_counter() - t0)
+    return [statistics.median(t) for t in times]
 
 
 def forward_rows(label: str, name: str, size: int, repeats: int, threads: int) -> list[list[str]]:
@@ -55,13 +64,13 @@ def forward_rows(label: str, name: str, size: int, repeats: int, threads: int) -
         path = export_onnx(model, Path(tmp) / f"{name}.onnx", input_size=size)
         det = OnnxLandmarkDetector(path, intra_op_threads=threads)
         rows = []
-        for batch, reps in ((1, repeats), (16, max(2, repeats // 2))):
+        for batch, reps in ((1, repeats), (16, max(3, repeats // 2))):
             x = torch.randn(batch, 3, size, size)
             xn = x.numpy()
             with torch.inference_mode():
-                t_eager = median_time(lambda x=x: model(x), reps)
-                t_folded = median_time(lambda x=x: folded(x), reps)
-            t_ort = median_time(lambda xn=xn: det.run(xn), reps)
+                t_eager, t_folded, t_ort = interleaved_medians(
+                    [lambda: model(x), lambda: folded(x), lambda: det.run(xn)], reps  # noqa: B023
+                )
             if batch == 1:
                 cells = [f"{1e3 * t:.1f} ms" for t in (t_eager, t_folded, t_ort)]
                 metric = "latency, batch 1"
@@ -70,6 +79,14 @@ def forward_rows(label: str, name: str, size: int, repeats: int, threads: int) -
                 metric = "throughput, batch 16"
             rows.append([label, str(size), metric, *cells, f"{t_eager / t_ort:.2f}x", f"{t_folded / t_ort:.2f}x"])
     return rows
+
+
+def _rss_kib(field: str) -> int:
+    """``VmRSS`` / ``VmHWM`` of this process in KiB (Linux ``/proc/self/status``)."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith(field + ":"):
+            return int(line.split()[1])
+    raise RuntimeError(f"{field} not in /proc/self/status")
 
 
 def _train_step_child(name: str, size: int, batch: int, repeats: int, threads: int, queue: Any) -> None:
@@ -91,10 +108,18 @@ def _train_step_child(name: str, size: int, batch: int, repeats: int, threads: i
         loss.backward()
         opt.step()
 
-    before_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    t = median_time(step, repeats)
-    after_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    queue.put((t, (after_kib - before_kib) / 1024.0, after_kib / 1024.0))
+    Path("/proc/self/clear_refs").write_text("5")  # reset the peak RSS (VmHWM) to the current RSS
+    before_kib = _rss_kib("VmRSS")
+    t0 = time.perf_counter()
+    step()  # the first step allocates activations, gradients and the SGD momentum buffers
+    first = time.perf_counter() - t0
+    peak_kib = _rss_kib("VmHWM")
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        step()
+        times.append(time.perf_counter() - t0)
+    queue.put((statistics.median(times), first, (peak_kib - before_kib) / 1024.0, peak_kib / 1024.0))
 
 
 def train_row(label: str, name: str, size: int, batch: int, repeats: int, threads: int) -> list[str]:
@@ -102,10 +127,11 @@ def train_row(label: str, name: str, size: int, batch: int, repeats: int, thread
     queue = ctx.Queue()
     proc = ctx.Process(target=_train_step_child, args=(name, size, batch, repeats, threads, queue))
     proc.start()
-    t, delta_mib, peak_mib = queue.get()
+    t, first, delta_mib, peak_mib = queue.get()
     proc.join()
     return [
-        label, str(size), str(batch), f"{t:.3f} s", f"{batch / t:.1f} img/s", f"{delta_mib:,.0f}", f"{peak_mib:,.0f}"
+        label, str(size), str(batch), f"{t:.3f} s", f"{first:.3f} s", f"{batch / t:.1f} img/s", f"{delta_mib:,.0f}",
+        f"{peak_mib:,.0f}",
     ]  # fmt: skip
 
 
@@ -121,10 +147,13 @@ def main() -> None:
     parser.add_argument("--paper-train-batch", type=int, default=4, help="training-step batch of the paper config")
     parser.add_argument("--small-train-batch", type=int, default=16)
     parser.add_argument("--only", choices=["paper", "small"], default=None)
+    parser.add_argument("--threads", type=int, default=torch.get_num_threads(), help="torch and onnxruntime threads")
     args = parser.parse_args()
-    threads = torch.get_num_threads()
+    threads = args.threads
+    torch.set_num_threads(threads)
     configs = {k: v for k, v in CONFIGS.items() if args.only is None or args.only in k}
-    print(f"torch {torch.__version__}, onnxruntime threads = torch threads = {threads}, CPU only (no GPU)\n")
+    print(f"torch {torch.__version__}, onnxruntime threads = torch threads = {threads}, CPU only (no GPU)")
+    print(f"load average at start: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs\n")
     rows: list[list[str]] = []
     for label, cfg in configs.items():
         rows += forward_rows(label, cfg["name"], cfg["input_size"], args.repeats, threads)
@@ -136,9 +165,11 @@ def main() -> None:
     for label, cfg in configs.items():
         batch = args.paper_train_batch if cfg["name"] == "cml_vgg16_orn" else args.small_train_batch
         train_rows.append(train_row(label, cfg["name"], cfg["input_size"], batch, max(2, args.repeats // 2), threads))
-    print("\n### One training step: forward + backward + SGD step (median), peak RSS via getrusage ru_maxrss\n")
-    header = ["config", "input", "batch", "step time", "images/s", "peak RSS growth (MiB)", "peak RSS (MiB)"]
+    print("\n### One training step: forward + backward + SGD step (median); memory from /proc/self/status VmHWM\n")
+    header = ["config", "input", "batch", "step time", "first step", "images/s", "first-step peak RSS growth (MiB)",
+              "peak RSS (MiB)"]  # fmt: skip
     print(table(header, train_rows))
+    print(f"\nload average at end: {os.getloadavg()[0]:.2f}")
 
 
 if __name__ == "__main__":
