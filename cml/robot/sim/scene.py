@@ -34,6 +34,8 @@ class PhysicsConfig:
         damping: elastic damping.
         friction: sliding friction of cloth contacts.
         selfcollide: cloth-cloth collision.
+        selfcollide_mode: MuJoCo's self-collision broad phase when on (``sap`` was the fastest here, then ``bvh``,
+            ``auto``, ``narrow``).
         radius_m: collision radius of the sheet (half its collision thickness).
         density_kg_m2: cloth mass per area.
         iterations: CG iterations per step.
@@ -46,9 +48,10 @@ class PhysicsConfig:
     damping: float = 1e-3
     friction: float = 0.8
     selfcollide: bool = True
+    selfcollide_mode: str = "sap"
     radius_m: float = 0.002
     density_kg_m2: float = 0.2
-    iterations: int = 30
+    iterations: int = 50
 
 
 @dataclass(frozen=True)
@@ -226,7 +229,7 @@ def build_mjcf(
         ' solref="0.02 1" solimp="0.9999 0.9999 0.001"/>'
         for i in range(NUM_GRIPPERS)
     )
-    selfcollide = "auto" if physics.selfcollide else "none"
+    selfcollide = physics.selfcollide_mode if physics.selfcollide else "none"
     return f"""<mujoco model="garment_world">
   <compiler autolimits="true"/>
   <option timestep="{physics.timestep_s}" solver="CG" integrator="discrete" iterations="{physics.iterations}"/>

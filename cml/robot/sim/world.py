@@ -65,7 +65,7 @@ class GarmentWorld:
         appearance: Appearance = Appearance(),
         cameras: tuple[CameraSpec, ...] = DEFAULT_CAMERAS,
         workspace: Workspace = Workspace(),
-        speed_mps: float = 0.5,
+        speed_mps: float = 1.0,
         grasp_radius_m: float = 0.03,
     ) -> None:
         self.garment = garment
@@ -150,7 +150,7 @@ class GarmentWorld:
         for g in range(NUM_GRIPPERS) if gripper is None else (gripper,):
             self.data.eq_active[self._eq[g]] = 0
 
-    def move_grippers(self, targets: dict[int, np.ndarray], speed_mps: float, dwell_s: float = 0.08) -> int:
+    def move_grippers(self, targets: dict[int, np.ndarray], speed_mps: float, dwell_s: float = 0.1) -> int:
         """Move grippers in straight lines to ``targets`` at ``speed_mps`` (all arrive together), stepping physics,
         then hold still for ``dwell_s`` (the soft grasp constraint trails a moving gripper by about
         ``2 * speed * 0.02 s``; the dwell lets the cloth catch up).
@@ -207,11 +207,11 @@ class GarmentWorld:
         self.grasp(0, vertex)
         start = np.array(self.data.mocap_pos[self._mocap[0]])
         carry_z = max(start[2], place[2]) + lift_m
-        steps = self.move_grippers({0: np.array([start[0], start[1], carry_z])}, self.speed_mps)
-        steps += self.move_grippers({0: np.array([place[0], place[1], carry_z])}, self.speed_mps)
+        steps = self.move_grippers({0: np.array([start[0], start[1], carry_z])}, self.speed_mps, dwell_s=0.0)
+        steps += self.move_grippers({0: np.array([place[0], place[1], carry_z])}, self.speed_mps, dwell_s=0.0)
         steps += self.move_grippers({0: np.array([place[0], place[1], max(place[2], self._rest_z)])}, self.speed_mps)
         self.release(0)
-        settle = int(round(0.3 / self.physics.timestep_s))
+        settle = int(round(0.1 / self.physics.timestep_s))
         self.step(settle)
         slots = np.flatnonzero(self.garment.landmark_vertex == vertex)
         self.last_pick = PickPlaceResult(vertex, int(slots[0]) if slots.size else -1, steps + settle)
