@@ -18,6 +18,7 @@ import statistics
 import tempfile
 import time
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -59,7 +60,7 @@ def bench_physics(repeats: int) -> list[str]:
             for selfcollide in (True, False):
                 w = GarmentWorld(g, physics=PhysicsConfig(selfcollide=selfcollide))
                 sim = lift_and_drop(w)
-                ratio[selfcollide] = median_time(lambda w=w: lift_and_drop(w), repeats) / sim
+                ratio[selfcollide] = median_time(partial(lift_and_drop, w), repeats) / sim
                 w.close()
             rows.append(f"| {kind} | {spacing} | {g.num_vertices} | {ratio[True]:.2f} | {ratio[False]:.2f} | "
                         f"{ratio[True] / ratio[False]:.2f} |")
@@ -75,11 +76,12 @@ def bench_render(repeats: int) -> list[str]:
         world = GarmentWorld(g, cameras=cams)
         world.reset("folded_sleeves", settle_s=0.0)
         world.observe("top")  # create the GL context outside the timing
-        for label, fn in (
-            ("RGB", lambda: world.observe("top", depth=False, mask=False)),
-            ("RGB + depth + mask + GT", lambda: world.observe("top")),
-        ):
-            ms = 1000 * median_time(lambda fn=fn: [fn() for _ in range(10)], repeats) / 10
+        for label, full in (("RGB + landmark GT", False), ("RGB + depth + mask + landmark GT", True)):
+            def frames(world: GarmentWorld = world, full: bool = full) -> None:
+                for _ in range(10):
+                    world.observe("top", depth=full, mask=full)
+
+            ms = 1000 * median_time(frames, repeats) / 10
             results.append((label, f"{w_px}x{h_px}", ms))
         world.close()
     base = results[0][2]

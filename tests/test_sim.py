@@ -114,7 +114,7 @@ def test_workspace_check_names_the_offending_point() -> None:
 
 
 def test_interface_imports_without_mujoco() -> None:
-    code = "import sys, cml.robot, cml.robot.interface; assert 'mujoco' not in sys.modules and 'torch' not in sys.modules"
+    code = "import sys, cml.robot.interface; assert 'mujoco' not in sys.modules and 'torch' not in sys.modules"
     subprocess.run([sys.executable, "-c", code], check=True)
 
 

@@ -71,6 +71,7 @@ def test_reader_parses_the_output(tmp_path: Path) -> None:
         assert img is not None and img.shape == (120, 160, 3)
         x1, y1, x2, y2 = ann.bbox
         mask = cv2.imread(str(tmp_path / "masks" / f"{Path(ann.image_path).stem}.png"), cv2.IMREAD_GRAYSCALE)
+        assert mask is not None
         ys, xs = np.nonzero(mask)
         assert (x1, y1, x2, y2) == (xs.min(), ys.min(), xs.max() + 1, ys.max() + 1)
         # Visible landmarks lie on the garment (outline corners: within a pixel of the mask).

@@ -61,7 +61,9 @@ class Observation:
         return project_points(points_xyz, self.intrinsics, self.extrinsics)
 
 
-def project_points(points_xyz: np.ndarray, intrinsics: np.ndarray, extrinsics: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def project_points(
+    points_xyz: np.ndarray, intrinsics: np.ndarray, extrinsics: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Pinhole projection.
 
     Args:

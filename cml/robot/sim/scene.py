@@ -180,7 +180,7 @@ def sample_appearance(
     )
 
 
-def _f(values: np.ndarray | tuple[float, ...]) -> str:
+def _f(values: np.ndarray | tuple[float, ...] | list[float]) -> str:
     return " ".join(f"{float(v):.6g}" for v in np.ravel(values))
 
 
@@ -201,14 +201,16 @@ def _texture(name: str, pattern: str, rgb1: tuple[float, ...], rgb2: tuple[float
 
 def build_mjcf(
     garment: Garment,
-    physics: PhysicsConfig = PhysicsConfig(),
-    appearance: Appearance = Appearance(),
+    physics: PhysicsConfig | None = None,
+    appearance: Appearance | None = None,
     cameras: tuple[CameraSpec, ...] = DEFAULT_CAMERAS,
 ) -> str:
-    """The MJCF text of the world with ``garment`` lying flat (its rest shape) at the collision radius above the table.
+    """The MJCF text of the world with ``garment`` lying flat (its rest shape) just above the table.
 
     Camera jitter from ``appearance`` is applied here, so the compiled cameras are the jittered ones.
     """
+    physics = physics or PhysicsConfig()
+    appearance = appearance or Appearance()
     pts = garment.vertices + np.array([0.0, 0.0, physics.radius_m + 1e-4])
     area = 0.5 * np.abs(np.cross(*(pts[garment.triangles[:, k]] - pts[garment.triangles[:, 0]] for k in (1, 2)))[:, 2])
     mass = physics.density_kg_m2 * float(area.sum())
@@ -217,7 +219,9 @@ def build_mjcf(
     cams = []
     for c in cameras:
         cj = appearance.jittered(c)
-        cams.append(f'<camera name="{c.name}" pos="{_f(cj.pos_m)}" xyaxes="{_f(cj.xyaxes())}" fovy="{cj.fovy_deg:.6g}"/>')
+        cams.append(
+            f'<camera name="{c.name}" pos="{_f(cj.pos_m)}" xyaxes="{_f(cj.xyaxes())}" fovy="{cj.fovy_deg:.6g}"/>'
+        )
     grippers = "\n".join(
         f'<body name="gripper{i}" mocap="true" pos="{0.3 * i - 0.15} 0 0.6">'
         f'<geom type="sphere" size="0.012" contype="0" conaffinity="0" group="{GRIPPER_GROUP}" rgba="0.2 0.2 0.2 1"/>'
@@ -243,8 +247,8 @@ def build_mjcf(
     <texture name="backdrop" type="skybox" builtin="gradient" width="64" height="64"
              rgb1="{_f(appearance.backdrop_rgb)}" rgb2="{_f(np.asarray(appearance.backdrop_rgb) * 0.4)}"/>
     {_texture("table_tex", appearance.table_pattern, appearance.table_rgb, appearance.table_rgb2)}
-    <material name="table_mat" texture="table_tex" texrepeat="{appearance.table_repeat:.6g} {appearance.table_repeat:.6g}"
-              texuniform="true" specular="0.05"/>
+    <material name="table_mat" texture="table_tex" texuniform="true" specular="0.05"
+              texrepeat="{appearance.table_repeat:.6g} {appearance.table_repeat:.6g}"/>
     {_texture("garment_tex", appearance.garment_pattern, appearance.garment_rgb, appearance.garment_rgb2)}
     <material name="garment_mat" texture="garment_tex"
               texrepeat="{appearance.garment_repeat:.6g} {appearance.garment_repeat:.6g}" specular="0.05"/>

@@ -191,7 +191,7 @@ def make_sample(cfg: SynthConfig, index: int) -> dict[str, object]:
         "landmarks_px": obs.landmarks_px.astype(float).tolist(),
         "landmarks_visible": obs.landmarks_visible.astype(int).tolist(),
         "landmarks_in_picture": obs.landmarks_in_picture.astype(int).tolist(),
-        "landmarks_xyz": np.where(np.isnan(obs.landmarks_xyz), None, obs.landmarks_xyz).tolist()
+        "landmarks_xyz": [None if np.isnan(p[0]) else p.tolist() for p in obs.landmarks_xyz]
         if obs.landmarks_xyz is not None
         else None,
         "garment_pattern": appearance.garment_pattern,

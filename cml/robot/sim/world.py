@@ -50,10 +50,10 @@ class GarmentWorld:
 
     Args:
         garment: the flat garment (its rest shape).
-        physics: cloth and solver settings.
-        appearance: colours, textures, light, camera jitter.
+        physics: cloth and solver settings (defaults: :class:`PhysicsConfig`).
+        appearance: colours, textures, light, camera jitter (defaults: :class:`Appearance`).
         cameras: camera specs (names ``top``, ``oblique``, ``front`` by default).
-        workspace: the safety limits every pick-and-place is checked against.
+        workspace: the safety limits every pick-and-place is checked against (default: :class:`Workspace`).
         speed_mps: gripper speed of :meth:`pick_place`.
         grasp_radius_m: how far (in x, y) from the pick point a cloth vertex may be to be grasped.
     """
@@ -61,18 +61,18 @@ class GarmentWorld:
     def __init__(
         self,
         garment: Garment,
-        physics: PhysicsConfig = PhysicsConfig(),
-        appearance: Appearance = Appearance(),
+        physics: PhysicsConfig | None = None,
+        appearance: Appearance | None = None,
         cameras: tuple[CameraSpec, ...] = DEFAULT_CAMERAS,
-        workspace: Workspace = Workspace(),
+        workspace: Workspace | None = None,
         speed_mps: float = 1.0,
         grasp_radius_m: float = 0.03,
     ) -> None:
         self.garment = garment
-        self.physics = physics
-        self.appearance = appearance
+        self.physics = physics = physics or PhysicsConfig()
+        self.appearance = appearance = appearance or Appearance()
         self.cameras = {c.name: c for c in cameras}
-        self.workspace = workspace
+        self.workspace = workspace or Workspace()
         self.speed_mps = speed_mps
         self.grasp_radius_m = grasp_radius_m
         self.state = "flat"
