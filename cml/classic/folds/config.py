@@ -55,6 +55,8 @@ class FoldConfig:
             differ by at least this (metres); otherwise the highest ``layer_fallback_frac`` of the garment is used.
         layer_fallback_frac: see ``layer_min_step_m``.
         crease_inset_px: the crease test samples the flap this far inside the candidate edge (pixels).
+        crease_touch_px: the flap touches a candidate edge when it begins within this distance inside the
+            sampling line (pixels; the smoothing rounds the flap's border off by about ``smooth_px / 2``).
         crease_march_px: the crease test marches at most this far perpendicular to the edge (pixels).
         crease_fit_band_px: contour points within this distance of the chosen edge refine the fold line (pixels).
         pick_margin_px: the pick point is at least this far inside the flap's free edge (pixels) ...
@@ -89,6 +91,7 @@ class FoldConfig:
     layer_min_step_m: float = 0.0006
     layer_fallback_frac: float = 0.3
     crease_inset_px: float = 3.0
+    crease_touch_px: float = 8.0
     crease_march_px: float = 400.0
     crease_fit_band_px: float = 4.0
     pick_margin_px: float = 8.0

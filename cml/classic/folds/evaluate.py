@@ -218,9 +218,10 @@ def markdown_table(rows: Sequence[dict[str, Any]], key: str = "scene_type") -> s
     ]
     for r in rows:
         lines.append(
-            f"| {r[key]} | {r['method']} | {r['n']} | {_fmt(r['angle_deg'], r['angle_deg_ci'])} | "
+            f"| {r[key]} | {r['method']} | {r['n']} | {_fmt(r['angle_deg'], r['angle_deg_ci'], 1.0, 1)} | "
             f"{_fmt(r['pick_on_flap'], r['pick_on_flap_ci'], 100)} | "
-            f"{_fmt(r['place_error_mm'], r['place_error_mm_ci'])} | {_fmt(r['success'], r['success_ci'], 100)} | "
+            f"{_fmt(r['place_error_mm'], r['place_error_mm_ci'], 1.0, 1)} | "
+            f"{_fmt(r['success'], r['success_ci'], 100)} | "
             f"{_fmt(r['iou'], r['iou_ci'], 1.0, 2)} |"
         )
     return "\n".join(lines)

@@ -108,12 +108,15 @@ def crease_scores(
     inward = left if area2 > 0 else -left
     s = np.linspace(0.08, 0.92, samples)
     base = a[:, None, :] + s[None, :, None] * d[:, None, :] + config.crease_inset_px * inward[:, None, :]
-    touching = _lookup(flap, base)
     step = 2.0
     t = np.arange(0.0, config.crease_march_px, step)
     walk = base[:, :, None, :] + t[None, None, :, None] * inward[:, None, None, :]
     on_flap = _lookup(flap, walk)
-    left_flap = ~on_flap
+    # The flap touches the edge when it starts within crease_touch_px of it (smoothing rounds its border).
+    n_touch = max(int(config.crease_touch_px // step) + 1, 1)
+    touching = on_flap[..., :n_touch].any(axis=2)
+    entry = np.argmax(on_flap[..., :n_touch], axis=2)
+    left_flap = ~on_flap & (np.arange(len(t))[None, None, :] > entry[..., None])
     left_flap[..., -1] = True
     exit_idx = np.argmax(left_flap, axis=2)
     exit_t = t[exit_idx]
