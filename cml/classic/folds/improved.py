@@ -114,7 +114,7 @@ def crease_scores(
     on_flap = _lookup(flap, walk)
     # The flap touches the edge when it starts within crease_touch_px of it (smoothing rounds its border).
     n_touch = max(int(config.crease_touch_px // step) + 1, 1)
-    touching = on_flap[..., :n_touch].any(axis=2)
+    touching: np.ndarray = np.asarray(on_flap[..., :n_touch].any(axis=2))
     entry = np.argmax(on_flap[..., :n_touch], axis=2)
     left_flap = ~on_flap & (np.arange(len(t))[None, None, :] > entry[..., None])
     left_flap[..., -1] = True
