@@ -174,6 +174,21 @@ def test_rendered_pixels_agree_with_projected_points(towel_world) -> None:  # ty
         assert np.array_equal(obs.landmarks_visible, has.astype(np.uint8)), cam
 
 
+def test_intrinsics_are_configurable() -> None:
+    from cml.robot.sim.scene import DEFAULT_CAMERAS
+    from cml.robot.sim.world import GarmentWorld
+
+    cam = DEFAULT_CAMERAS[0].with_size(200, 150).with_focal(300.0)
+    np.testing.assert_allclose(cam.intrinsics, [[300, 0, 99.5], [0, 300, 74.5], [0, 0, 1]])
+    w = GarmentWorld(make_garment("towel", spacing_m=0.06), cameras=(cam,))
+    try:
+        obs = w.observe("top", depth=False)
+        assert obs.rgb.shape == (150, 200, 3)
+        np.testing.assert_allclose(obs.intrinsics, cam.intrinsics)
+    finally:
+        w.close()
+
+
 def test_folded_hem_hides_the_hem_landmarks() -> None:
     from cml.robot.sim.world import GarmentWorld
 

@@ -81,7 +81,14 @@ class CameraSpec:
         return np.array([[f, 0, (self.width_px - 1) / 2], [0, f, (self.height_px - 1) / 2], [0, 0, 1]], np.float64)
 
     def with_size(self, width_px: int, height_px: int) -> CameraSpec:
+        """The same camera rendering ``width_px x height_px`` (same field of view)."""
         return replace(self, width_px=width_px, height_px=height_px)
+
+    def with_focal(self, focal_px: float) -> CameraSpec:
+        """The same camera with focal length ``focal_px`` (``fx = fy``) at its current image size."""
+        if not focal_px > 0:
+            raise ValueError(f"focal_px must be > 0, got {focal_px}")
+        return replace(self, fovy_deg=float(np.rad2deg(2 * np.arctan(0.5 * self.height_px / focal_px))))
 
     def xyaxes(self) -> np.ndarray:
         """(6,) the MJCF ``xyaxes`` (camera x = image right, camera y = image up; it looks along -z)."""
@@ -220,7 +227,7 @@ def build_mjcf(
     for c in cameras:
         cj = appearance.jittered(c)
         cams.append(
-            f'<camera name="{c.name}" pos="{_f(cj.pos_m)}" xyaxes="{_f(cj.xyaxes())}" fovy="{cj.fovy_deg:.6g}"/>'
+            f'<camera name="{c.name}" pos="{_f(cj.pos_m)}" xyaxes="{_f(cj.xyaxes())}" fovy="{cj.fovy_deg:.12g}"/>'
         )
     grippers = "\n".join(
         f'<body name="gripper{i}" mocap="true" pos="{0.3 * i - 0.15} 0 0.6">'

@@ -222,7 +222,7 @@ class GarmentWorld:
 
         Args:
             state: ``flat``, ``folded_*`` (analytic folds, then ``settle_s`` of physics), ``crumbled`` (picked at a
-                random point, lifted, dropped, settled) or ``hanging`` (held at two points by the two grippers,
+                random point, lifted, dropped and settled, twice) or ``hanging`` (held at two points by the two grippers,
                 which stay closed).
             seed: randomness of ``crumbled`` and of jittered folds.
             settle_s: physics time after placing a geometric state; 0 keeps exactly the analytic shape with
@@ -246,7 +246,7 @@ class GarmentWorld:
             self.set_vertices(v + np.array([0.0, 0.0, self._rest_z]))
             self.step(int(round(settle_s / dt)))
         elif state == "crumbled":
-            self.crumple(rng)
+            self.crumple(rng, drops=2)
         else:
             self.hang()
         self.state = state
