@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
 import sys
 import time
 from collections.abc import Sequence
@@ -47,13 +48,20 @@ def _compose(name: str, overrides: list[str]) -> Any:
 
 
 def make_data(out: Path, count: int, size: tuple[int, int], workers: int) -> Path:
-    from cml.robot.sim.synth import SynthConfig, generate
+    """Render the synthetic set with ``cml-synth`` in a child process (resumable: a rerun renders nothing new).
 
+    The renderer's EGL context stays out of the training process: CUDA-side libraries that torch imports later
+    (triton) crash in a process that holds a Mesa EGL context.
+    """
     root = out / "data" / "synthetic"
-    cfg = SynthConfig(out_dir=str(root), count=count, seed=0, mode="geometric", workers=workers, width_px=size[0],
-                      height_px=size[1], garments=DEMO_GARMENTS)  # fmt: skip
+    cmd = [sys.executable, "-m", "cml.robot.sim.synth", str(root), "--count", str(count), "--seed", "0", "--mode",
+           "geometric", "--workers", str(workers), "--size", str(size[0]), str(size[1]), "--garments",
+           *DEMO_GARMENTS]  # fmt: skip
     t = time.perf_counter()
-    summary = generate(cfg)
+    done = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "MUJOCO_GL": "egl"})
+    if done.returncode != 0:
+        raise RuntimeError(f"cml-synth failed ({done.returncode}):\n{done.stdout[-2000:]}\n{done.stderr[-4000:]}")
+    summary = json.loads((root / "manifest.json").read_text())
     _log(f"synthetic data: {summary.get('generated_now', '?')} new of {count} in {time.perf_counter() - t:.1f}s")
     return root
 
@@ -193,10 +201,12 @@ def run(args: argparse.Namespace) -> Path:
     _log(f"ONNX parity: {parity}")
 
     # plots
-    curves = {k: [tuple(p) for p in v] for k, v in history.items() if k == "train_loss"}
-    R.plot_loss_curves(curves, out / "loss.png", title="training loss (total, per logged step)")
-    val_curves = {k: [tuple(p) for p in v] for k, v in history.items() if k.startswith("val_")}
-    R.plot_loss_curves(val_curves, out / "val_curves.png", title="validation per epoch (NE avg, top-1)")
+    curves = {k: [tuple(p) for p in v] for k, v in history.items() if k == "train_loss" and v}
+    if curves:
+        R.plot_loss_curves(curves, out / "loss.png", title="training loss (total, per step)")
+    val_curves = {k: [tuple(p) for p in v] for k, v in history.items() if k.startswith("val_") and v}
+    if val_curves:
+        R.plot_loss_curves(val_curves, out / "val_curves.png", title="validation per epoch (NE avg, top-1)")
     metrics = {name: R.read_metrics_json(d / "metrics.json") for name, d in evals.items()}
     ne_rows = {name: m["ne"]["per_landmark"] + [m["ne"]["average"]] for name, m in metrics.items() if m.get("ne")}
     _plot_ne(ne_rows, out / "ne_per_landmark.png")

@@ -327,7 +327,7 @@ def _run_epoch(
             for k, v in logged.items():
                 writer.add_scalar(f"train/{k}", v, state.global_step)
             writer.add_scalar("train/lr", optimizer.param_groups[0]["lr"], state.global_step)
-            _append_history(state, "train_loss", state.global_step, logged["loss"])
+        _append_history(state, "train_loss", state.global_step, logged["loss"])
         if hasattr(bar, "set_postfix"):
             bar.set_postfix(loss=f"{logged['loss']:.4f}")
         reason = ""
