@@ -38,7 +38,9 @@ def test_demo_report_holds_measured_tables(tiny_demo: Path) -> None:
 def test_notebook_executes_on_the_tiny_run(tiny_demo: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("CML_DEMO_DIR", str(tiny_demo))
     nb = nbformat.read(NOTEBOOK, as_version=4)
-    NotebookClient(nb, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(NOTEBOOK.parent)}}).execute()
+    resources = {"metadata": {"path": str(NOTEBOOK.parent)}}
+    client = NotebookClient(nb, timeout=300, kernel_name="python3", resources=resources)
+    client.execute()
     outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
     assert not [o for o in outputs if o.get("output_type") == "error"]
     text = "".join(o.get("text", "") for o in outputs if o.get("output_type") == "stream")
