@@ -226,3 +226,27 @@ def test_same_seed_same_hashes() -> None:
     first = run(7)
     assert run(7) == first
     assert run(8)[0] != first[0]
+
+
+def test_hanging_holds_two_points_and_the_rest_hangs_below() -> None:
+    from cml.robot.sim.world import GarmentWorld
+
+    w = GarmentWorld(make_garment("towel", spacing_m=0.06))
+    try:
+        w.reset("hanging")
+        v = w.vertices()
+        held = [w.garment.points["corner_top_left"], w.garment.points["corner_top_right"]]
+        grippers = np.array(w.data.mocap_pos[:2])
+        np.testing.assert_allclose(v[held], grippers, atol=0.01)
+        assert np.all(v[:, 2] <= grippers[:, 2].max() + 0.01)
+        assert v[:, 2].min() > 0.3  # hanging free, above the table
+        obs = w.observe("front", depth=False, mask=False)
+        assert obs.landmarks_visible is not None and obs.landmarks_px is not None
+        assert obs.landmarks_visible[SLOT["left_collar"]] == 1
+        assert obs.landmarks_px[SLOT["left_collar"], 0] < obs.landmarks_px[SLOT["right_collar"], 0]  # image-left
+        with pytest.raises(ValueError, match="unknown camera 'side'"):
+            w.observe("side")
+        with pytest.raises(ValueError, match="unknown state 'ironed'"):
+            w.reset("ironed")
+    finally:
+        w.close()
