@@ -221,9 +221,9 @@ class GarmentWorld:
         """Bring the garment into a named initial state (:data:`~cml.robot.sim.states.INITIAL_STATES`).
 
         Args:
-            state: ``flat``, ``folded_*`` (analytic folds, then ``settle_s`` of physics), ``crumbled`` (picked at a
-                random point, lifted, dropped and settled, twice) or ``hanging`` (held at two points by the two grippers,
-                which stay closed).
+            state: ``flat``, ``folded_*`` (analytic folds, then ``settle_s`` of physics), ``crumbled`` (picked at
+                a random point, lifted, dropped and settled, twice) or ``hanging`` (held at two points by the two
+                grippers, which stay closed).
             seed: randomness of ``crumbled`` and of jittered folds.
             settle_s: physics time after placing a geometric state; 0 keeps exactly the analytic shape with
                 :data:`~cml.robot.sim.states.LAYER_M` layers, otherwise the folds are made as round as the mesh
