@@ -159,6 +159,14 @@ class LandmarkDataset(Dataset[dict[str, Any] | None]):
         return item
 
 
+def item_image(ds: LandmarkDataset, index: int) -> torch.Tensor:
+    """The (3, H, W) input tensor of item ``index``; raises the sample's error when it is bad."""
+    item = ds[index]
+    if item is None or "image" not in item:
+        raise DataError(str(ds.annotations[index].source), str((item or {}).get("skipped", "bad sample")))
+    return item["image"]  # type: ignore[no-any-return]
+
+
 def collate_skip(batch: list[dict[str, Any] | None]) -> dict[str, Any]:
     """Collate, dropping items a ``skip`` dataset marked bad; their messages go to ``batch["skipped"]``."""
     good = [b for b in batch if b is not None and "skipped" not in b]

@@ -22,7 +22,8 @@ CHECKPOINT_FORMAT = "cml.checkpoint/1"
 
 def rng_state() -> dict[str, Any]:
     """Every RNG the training loop draws from, as tensors and plain containers."""
-    np_state = np.random.get_state()  # noqa: NPY002 - third-party code may draw from the legacy global state
+    # third-party code may draw from the legacy global state
+    np_state: tuple[Any, ...] = np.random.get_state(legacy=True)  # type: ignore[assignment]  # noqa: NPY002
     state: dict[str, Any] = {
         "torch": torch.get_rng_state(),
         "numpy": {"key": np_state[0], "state": torch.from_numpy(np_state[1].astype(np.int64)), "pos": np_state[2],

@@ -20,6 +20,7 @@ from hydra import compose, initialize_config_module
 from omegaconf import DictConfig, OmegaConf
 
 from cml.data.errors import ProblemReport
+from cml.data.schema import Annotation
 from cml.models.network import MODEL_CONFIGS, LandmarkCategoryNet, build_model
 from cml.train import report as R
 from cml.train.builders import make_dataset, read_all, select_split
@@ -61,10 +62,9 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
         raise ValueError(f"cml-eval: no samples in split {cfg.split!r} of {cfg.data.root}")
     ds = make_dataset(cfg, anns, train=False)
     pred = predict(forward, make_loader(ds, int(cfg.batch_size)), ds.codec, report)
-    target_sets = None
+    target_sets: list[tuple[int, ...]] | None = None
     if cfg.data.get("cross_dataset"):
-        target_sets = [tuple(a.meta.get("categories", (a.category,) if a.category >= 0 else ())) for a in
-                       (ds.annotations[int(i)] for i in pred.index)]  # fmt: skip
+        target_sets = [_target_set(ds.annotations[int(i)]) for i in pred.index]
     name = cfg.name or source.stem
     dataset_name = str(cfg.get("dataset_name") or Path(str(cfg.data.root)).name)
     metrics = write_artifacts(
@@ -77,6 +77,14 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     if report.problems:
         print(f"data report: {report.summary()}")
     return metrics
+
+
+def _target_set(ann: Annotation) -> tuple[int, ...]:
+    """The DeepFashion categories a prediction may fall in to count right (CTU: the type's mapping)."""
+    cats = ann.meta.get("categories")
+    if isinstance(cats, tuple | list):
+        return tuple(int(c) for c in cats)
+    return (ann.category,) if ann.category >= 0 else ()
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -13,7 +13,7 @@ from torch import nn
 from torch.utils.data import DataLoader
 
 from cml.data.codec import HeatmapCodec
-from cml.data.dataset import LandmarkDataset, collate_skip, record_skipped
+from cml.data.dataset import LandmarkDataset, collate_skip, item_image, record_skipped
 from cml.data.errors import ProblemReport
 from cml.data.tables import CATEGORY_NAMES, FLIP_INDICES, IMAGE_MEAN, IMAGE_STD, NO_CATEGORY
 from cml.train import metrics as M
@@ -142,7 +142,7 @@ def write_artifacts(
         cm = M.confusion_matrix(pred.logits[valid].argmax(1), pred.category[valid], len(CATEGORY_NAMES))
         R.plot_confusion_matrix(cm, list(CATEGORY_NAMES), out_dir / "confusion.png")
     n = min(gallery_size, len(pred.index))
-    images = [denormalize(dataset[int(i)]["image"]) for i in pred.index[:n]]
+    images = [denormalize(item_image(dataset, int(i))) for i in pred.index[:n]]
     lms = pred.landmarks[:n]
     if swap_if_better:  # draw the order that was scored
         lms = np.where(ne.swapped[:n, None, None], lms[:, list(FLIP_INDICES)], lms)

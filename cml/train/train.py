@@ -31,9 +31,10 @@ from torch import nn
 from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader
 
-from cml.data.dataset import LandmarkDataset, collate_skip, record_skipped
+from cml.data.dataset import LandmarkDataset, collate_skip, item_image, record_skipped
 from cml.data.errors import ProblemReport
 from cml.data.tables import LANDMARK_SHORT, NO_CATEGORY
+from cml.models.losses import LandmarkCategoryLoss
 from cml.models.network import LandmarkCategoryNet
 from cml.train import checkpoint as ckpt
 from cml.train.builders import build_model, make_dataset, model_kwargs, read_all, select_split
@@ -114,7 +115,7 @@ def _train(cfg: DictConfig, out_dir: Path, device: torch.device, info: DistInfo)
     train_ds = make_dataset(cfg, train_anns, train=True)
     val_ds = make_dataset(cfg, val_anns, train=False)
     model = build_model(cfg).to(device)
-    loss_fn: nn.Module = instantiate(cfg.loss).to(device)
+    loss_fn: LandmarkCategoryLoss = instantiate(cfg.loss).to(device)
     has_categories = any(a.category != NO_CATEGORY for a in train_ds.annotations)
 
     state = TrainState()
@@ -286,7 +287,8 @@ def _train_loader(cfg: DictConfig, ds: LandmarkDataset, state: TrainState, info:
 
 
 def _run_epoch(
-    cfg: DictConfig, net: nn.Module, model: LandmarkCategoryNet, loss_fn: nn.Module, optimizer: torch.optim.Optimizer,
+    cfg: DictConfig, net: nn.Module, model: LandmarkCategoryNet, loss_fn: LandmarkCategoryLoss,
+    optimizer: torch.optim.Optimizer,
     scheduler: Any, ds: LandmarkDataset, state: TrainState, info: DistInfo, device: torch.device, ckpt_dir: Path,
     writer: Any, stage: str, start_time: float, report: ProblemReport,
 ) -> tuple[bool, str]:  # fmt: skip
@@ -353,7 +355,7 @@ def _run_epoch(
 
 
 def _distributed_loss(
-    losses: dict[str, torch.Tensor], loss_fn: nn.Module, targets: dict[str, torch.Tensor], info: DistInfo
+    losses: dict[str, torch.Tensor], loss_fn: LandmarkCategoryLoss, targets: dict[str, torch.Tensor], info: DistInfo
 ) -> torch.Tensor:
     """Rescale each term so that DDP's gradient average equals the gradient of the global-batch loss.
 
@@ -421,7 +423,7 @@ def _log_epoch(
     if n:
         from cml.train.report import overlay_gallery
 
-        images = [denormalize(val_ds[int(i)]["image"]) for i in pred.index[:n]]
+        images = [denormalize(item_image(val_ds, int(i))) for i in pred.index[:n]]
         path = Path(cfg.out_dir) / "val_latest.png"
         grid = overlay_gallery(images, pred.landmarks[:n], pred.true[:n], pred.visible[:n], path, cols=4)
         writer.add_image("val/landmarks", grid, step, dataformats="HWC")
@@ -431,7 +433,7 @@ def _log_epoch(
 
 def _heatmap_grid(model: LandmarkCategoryNet, ds: LandmarkDataset, pred: Predictions, n: int) -> np.ndarray:
     """Top row: true heatmaps (max over the 8); bottom row: predicted, for the first ``n`` validation images."""
-    items = [ds[int(i)] for i in pred.index[:n]]
+    items = [item for item in (ds[int(i)] for i in pred.index[:n]) if item is not None and "image" in item]
     device = next(model.parameters()).device
     was_training = model.training
     model.eval()
