@@ -69,7 +69,10 @@ def test_summary_rows_and_table() -> None:
         ("towel_single", "improved"), ("towel_single", "do-nothing"), ("all", "improved"), ("all", "do-nothing")
     }
     table = markdown_table(rows)
-    assert table.splitlines()[0].startswith("| scene_type | method | n |") and "| do-nothing | 2 | — |" in table
+    assert table.splitlines()[0].startswith("| scene_type | method | n |") and "| do-nothing | 2 | — | — |" in table
+    improved = next(r for r in rows if r["method"] == "improved" and r["scene_type"] == "all")
+    ok = sum(float(r["angle_deg"]) <= 20.0 for r in records if r["method"] == "improved")
+    assert improved["direction_ok"] == ok / 2
 
 
 def test_cli_writes_metrics_and_table(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -30,6 +30,8 @@ class FoldConfig:
         hsv_max_value: ... or its value (0..255) is at most this (dark cloth on a white table).
         depth_min_height_m: depth path, cloth is at least this high above the table plane (metres), measured on
             the height map smoothed by ``smooth_px``.
+        depth_hysteresis_frac: depth path, cloth connected to such pixels may be as low as this fraction of
+            ``depth_min_height_m`` (hysteresis: thin single layers next to thicker ones).
         plane_subsample_px: the table plane is fitted on every n-th pixel in both directions (pixels).
         plane_iterations: robust re-fits of the table plane (each drops points far from the last fit).
         plane_inlier_m: final inlier band of the table plane fit (metres; the band starts at 10x this).
@@ -70,6 +72,7 @@ class FoldConfig:
     hsv_min_saturation: int = 60
     hsv_max_value: int = 110
     depth_min_height_m: float = 0.004
+    depth_hysteresis_frac: float = 0.5
     plane_subsample_px: int = 8
     plane_iterations: int = 6
     plane_inlier_m: float = 0.004

@@ -2,7 +2,8 @@
 
 Synthetic benchmark (scenes of :mod:`cml.classic.folds.scenes`, every metric on the table plane, in metres):
 
-- angular error: angle between the detected unfold direction (pick towards place) and the true one (degrees);
+- angular error: angle between the detected unfold direction (pick towards place) and the true one (degrees),
+  and the share of scenes where it is at most ``DIRECTION_OK_DEG`` (20 deg);
 - pick on flap: the pick pixel lies on the material moved by the last fold;
 - place error: distance from the place point to where the picked point belongs, i.e. the pick reflected across
   the true fold line (millimetres);
@@ -45,6 +46,8 @@ from cml.classic.folds.result import FoldDetection, draw_detection
 from cml.classic.folds.scenes import SCENE_TYPES, FoldScene, generate_scene, reflect_raster
 
 SUCCESS_IOU = 0.9
+#: An unfold direction within this angle of the truth counts as right in the ``direction_ok`` column (degrees).
+DIRECTION_OK_DEG = 20.0
 METHODS: tuple[str, ...] = ("paper", "improved", "do-nothing", "paper+oracle", "improved+oracle")
 
 
@@ -192,6 +195,11 @@ def summarise(records: Sequence[dict[str, Any]], key: str = "scene_type") -> lis
             finite = v[np.isfinite(v)]
             row[name] = float(np.median(finite)) if len(finite) else math.nan
             row[name + "_ci"] = bootstrap_median_interval(v)
+        angles = np.array([float(r["angle_deg"]) for r in rs])
+        scored = int(np.isfinite(angles).sum())
+        k_dir = int((angles[np.isfinite(angles)] <= DIRECTION_OK_DEG).sum())
+        row["direction_ok"] = k_dir / scored if scored else math.nan
+        row["direction_ok_ci"] = wilson_interval(k_dir, scored)
         for name in ("pick_on_flap", "success"):
             k = int(sum(float(r[name]) for r in rs))
             row[name] = k / n
@@ -212,13 +220,14 @@ def _fmt(value: Any, ci: Any, scale: float = 1.0, digits: int = 0) -> str:
 def markdown_table(rows: Sequence[dict[str, Any]], key: str = "scene_type") -> str:
     """The summary as a Markdown table (medians / percentages with 95 % intervals in brackets)."""
     lines = [
-        f"| {key} | method | n | angle error ° (median) | pick on flap % | place error mm (median) | "
-        f"success % (IoU ≥ {SUCCESS_IOU}) | IoU after unfold (median) |",
-        "|---|---|---:|---|---|---|---|---|",
+        f"| {key} | method | n | angle error ° (median) | direction ≤ {DIRECTION_OK_DEG:.0f}° % | pick on flap % | "
+        f"place error mm (median) | success % (IoU ≥ {SUCCESS_IOU}) | IoU after unfold (median) |",
+        "|---|---|---:|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
             f"| {r[key]} | {r['method']} | {r['n']} | {_fmt(r['angle_deg'], r['angle_deg_ci'], 1.0, 1)} | "
+            f"{_fmt(r['direction_ok'], r['direction_ok_ci'], 100)} | "
             f"{_fmt(r['pick_on_flap'], r['pick_on_flap_ci'], 100)} | "
             f"{_fmt(r['place_error_mm'], r['place_error_mm_ci'], 1.0, 1)} | "
             f"{_fmt(r['success'], r['success_ci'], 100)} | "
@@ -258,36 +267,28 @@ def undirected_angle_deg(u: np.ndarray, v: np.ndarray) -> float:
 def ctu_direction_in_colour(
     det: FoldDetection, polygon_c: np.ndarray, colour_size: tuple[int, int]
 ) -> tuple[np.ndarray, float]:
-    """Map the detected direction from the CTU depth frame to the colour frame (they are not registered).
+    """The detected direction in the CTU colour frame, and how well the two frames line up.
 
-    A similarity (scale, rotation, translation) aligns the detected garment mask with the annotated polygon:
-    centroids, square root of the area ratio, and the principal-axis angle (of the two 180° choices, the one with
-    the higher mask IoU). Returns ``(direction (2,) unit, alignment IoU)``.
+    The Xtion's colour and depth cameras sit side by side with parallel axes, so the frames differ by a scale and
+    a shift (no rotation) and a direction carries over unchanged. The returned IoU checks that: the detected
+    garment mask, scaled by the square root of the area ratio and moved onto the annotated polygon's centroid,
+    against the polygon.
+
+    Returns:
+        ``(direction (2,) unit in the colour frame, alignment IoU)``.
     """
     w, h = colour_size
     ann = np.zeros((h, w), np.uint8)
     cv2.fillPoly(ann, [np.round(polygon_c).astype(np.int32)], 1)
-
-    def moments(mask: np.ndarray) -> tuple[np.ndarray, float, float]:
-        m = cv2.moments(mask.astype(np.uint8), binaryImage=True)
-        c = np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]])
-        angle = 0.5 * math.atan2(2 * m["mu11"], m["mu20"] - m["mu02"])
-        return c, angle, m["m00"]
-
-    c_d, a_d, area_d = moments(det.garment)
-    c_c, a_c, area_c = moments(ann)
-    scale = math.sqrt(area_c / max(area_d, 1.0))
-    best: tuple[float, np.ndarray] = (-1.0, np.eye(2))
-    for flip in (0.0, math.pi):
-        rot = a_c - a_d + flip
-        m = scale * np.array([[math.cos(rot), -math.sin(rot)], [math.sin(rot), math.cos(rot)]])
-        affine = np.hstack([m, (c_c - m @ c_d)[:, None]])
-        warped = cv2.warpAffine(det.garment.astype(np.uint8), affine, (w, h), flags=cv2.INTER_NEAREST) > 0
-        score = iou(warped, ann > 0)
-        if score > best[0]:
-            best = (score, m)
-    d = best[1] @ det.direction
-    return d / max(float(np.linalg.norm(d)), 1e-12), best[0]
+    m_d = cv2.moments(det.garment.astype(np.uint8), binaryImage=True)
+    m_c = cv2.moments(ann, binaryImage=True)
+    scale = math.sqrt(m_c["m00"] / max(m_d["m00"], 1.0))
+    c_d = np.array([m_d["m10"], m_d["m01"]]) / max(m_d["m00"], 1.0)
+    c_c = np.array([m_c["m10"], m_c["m01"]]) / max(m_c["m00"], 1.0)
+    affine = np.array([[scale, 0.0, c_c[0] - scale * c_d[0]], [0.0, scale, c_c[1] - scale * c_d[1]]])
+    warped = cv2.warpAffine(det.garment.astype(np.uint8), affine, (w, h), flags=cv2.INTER_NEAREST) > 0
+    d = det.direction.astype(np.float64)
+    return d / max(float(np.linalg.norm(d)), 1e-12), iou(warped, ann > 0)
 
 
 def run_real(root: Path, out: Path, tile_px: int = 320) -> dict[str, Any]:
@@ -328,7 +329,7 @@ def run_real(root: Path, out: Path, tile_px: int = 320) -> dict[str, Any]:
             if ctu_meta is not None and name.startswith("ctu_"):
                 colour = cv2.imread(str(colour_path)) if colour_path else None
                 size = (colour.shape[1], colour.shape[0]) if colour is not None else (1280, 1024)
-                poly = np.array([[x, y] for n, x, y in ctu_meta["polygon"] if not str(n).startswith("fold")])
+                poly = np.array([[x, y] for _, x, y in ctu_meta["polygon"]])
                 d_c, align = ctu_direction_in_colour(det, poly, size)
                 lines = ctu_meta.get("fold_lines") or []
                 angles = []
@@ -351,7 +352,8 @@ def run_real(root: Path, out: Path, tile_px: int = 320) -> dict[str, Any]:
 
 
 def synthetic_gallery(out: Path, seed: int = 0) -> None:
-    """One scene of each type with the paper's and the improved detection side by side (PNG under ``out``)."""
+    """One scene of each type: the paper's detection, the improved one, and the RGB view with the true flap outline
+    (red) and fold line (magenta); ``gallery_synthetic.png`` and a ``_small`` copy under ``out``."""
     tiles = []
     for scene_type in SCENE_TYPES:
         scene = generate_scene(scene_type, 0, seed)
@@ -365,9 +367,10 @@ def synthetic_gallery(out: Path, seed: int = 0) -> None:
         d = (b - a) / max(float(np.linalg.norm(b - a)), 1e-6) * 800
         cv2.line(gt, tuple(int(v) for v in a - d), tuple(int(v) for v in a + d), (255, 0, 255), 1, cv2.LINE_AA)
         tiles.append(gt)
-    img = montage(tiles, 3, 320)
     out.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(out / "gallery_synthetic.png"), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+    for width, suffix in ((320, ""), (200, "_small")):
+        img = montage(tiles, 3, width)
+        cv2.imwrite(str(out / f"gallery_synthetic{suffix}.png"), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
 
 
 # ------------------------------------------------------------------------------------------------------- CLI

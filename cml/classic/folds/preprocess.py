@@ -121,14 +121,25 @@ def largest_component(mask: np.ndarray) -> np.ndarray:
     return out.astype(bool)
 
 
-def clean_mask(mask: np.ndarray, config: FoldConfig) -> np.ndarray:
-    """Opening, closing, then the largest component with holes filled: (H, W) bool."""
+def clean_mask(mask: np.ndarray, config: FoldConfig, weight: np.ndarray | None = None) -> np.ndarray:
+    """Opening, closing, then one component with holes filled: (H, W) bool.
+
+    The component kept is the largest, or with ``weight`` (H, W) the one of the largest summed weight (e.g. the
+    cloth volume above the table, so a large but barely raised sensor artefact loses to the garment).
+    """
     m8: np.ndarray = mask.astype(np.uint8)
     if config.open_px > 1:
         m8 = np.asarray(cv2.morphologyEx(m8, cv2.MORPH_OPEN, _kernel(config.open_px)))
     if config.close_px > 1:
         m8 = np.asarray(cv2.morphologyEx(m8, cv2.MORPH_CLOSE, _kernel(config.close_px)))
-    return largest_component(m8 > 0)
+    if weight is None:
+        return largest_component(m8 > 0)
+    n, lab = cv2.connectedComponents(m8, connectivity=8)
+    if n <= 1:
+        return np.zeros(mask.shape, bool)
+    mass = np.bincount(lab.ravel(), weights=np.maximum(weight, 0).ravel().astype(np.float64), minlength=n)
+    mass[0] = -1.0
+    return largest_component(lab == int(np.argmax(mass)))
 
 
 def garment_mask_hsv(rgb: np.ndarray, config: FoldConfig, allowed: np.ndarray | None = None) -> np.ndarray:
@@ -148,7 +159,9 @@ def garment_mask_hsv(rgb: np.ndarray, config: FoldConfig, allowed: np.ndarray | 
 
 
 def garment_mask_depth(height_smooth: np.ndarray, valid: np.ndarray, config: FoldConfig) -> np.ndarray:
-    """Cloth from a smoothed height map: pixels at least ``depth_min_height_m`` above the table. (H, W) bool.
+    """Cloth from a smoothed height map, by hysteresis: connected pixels at least
+    ``depth_hysteresis_frac * depth_min_height_m`` above the table that reach ``depth_min_height_m`` somewhere.
+    Returns (H, W) bool.
 
     When fewer than ``min_garment_frac`` of the pixels qualify (very thin cloth, noisy sensor), the threshold
     halves (down to a quarter), and finally the highest ``layer_fallback_frac`` of the valid pixels is used, so
@@ -157,7 +170,13 @@ def garment_mask_depth(height_smooth: np.ndarray, valid: np.ndarray, config: Fol
     need = config.min_garment_frac * valid.size
     thr = config.depth_min_height_m
     for _ in range(3):
-        mask = clean_mask((height_smooth > thr) & valid, config)
+        strong = (height_smooth > thr) & valid
+        weak = (height_smooth > thr * config.depth_hysteresis_frac) & valid
+        n, lab = cv2.connectedComponents(weak.astype(np.uint8), connectivity=8)
+        seeded = np.zeros(n, bool)
+        seeded[np.unique(lab[strong])] = True
+        seeded[0] = False
+        mask = clean_mask(seeded[lab], config, weight=height_smooth)
         if mask.sum() >= need:
             return mask
         thr *= 0.5
