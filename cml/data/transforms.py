@@ -1,0 +1,685 @@
+"""Geometric augmentations that carry landmarks exactly: rotation on an enlarged canvas and the paper's elastic warp.
+
+Both are albumentations-2.0.8 ``DualTransform`` s for a ``Compose`` built with
+``A.KeypointParams(format="xy", remove_invisible=False)`` (see :func:`build_augment`). They never drop or reorder
+keypoints: a landmark that leaves the image keeps its (outside) coordinates and the caller marks it invisible.
+Landmark ids and visibility stay with the caller, who passes the (K, 2) landmarks in slot order.
+
+Coordinates follow OpenCV: pixel ``(i, j)`` has its centre at ``x = j, y = i``; keypoints and bbox corners are in
+the same frame. All random draws use the transform's own streams (``self.py_random``, ``self.random_generator``),
+so ``A.Compose(..., seed=s)`` and ``Compose.set_random_seed(s)`` reproduce a run.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from functools import lru_cache
+from typing import Any
+
+import albumentations as A
+import cv2
+import numpy as np
+from albumentations.core.transforms_interface import DualTransform
+
+#: Expected worst-case error (px) of the bilinearly up-sampled remap maps against the closed-form field;
+#: the node spacing of :meth:`GaussianImpulseField.remap_maps` is chosen from it.
+MAP_TOLERANCE_PX = 0.03
+#: Newton stops when ``|p + d(p) - L| < SOLVE_TOLERANCE_PX`` for every landmark.
+SOLVE_TOLERANCE_PX = 1e-4
+_MAX_NEWTON_ITERATIONS = 30
+_PERIMETER_POINTS_PER_EDGE = 4
+
+
+def _positive(name: str, value: float, *, allow_zero: bool = False) -> float:
+    value = float(value)
+    if not math.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
+        need = ">= 0" if allow_zero else "> 0"
+        raise ValueError(f"cml.data.transforms: {name} must be a finite number {need}, got {value!r}")
+    return value
+
+
+def _probability(value: float) -> float:
+    value = float(value)
+    if not 0.0 <= value <= 1.0:
+        raise ValueError(f"cml.data.transforms: p must be in [0, 1], got {value!r}")
+    return value
+
+
+def _first_bbox_px(bboxes: Any, shape: tuple[int, ...]) -> np.ndarray | None:
+    """(4,) float64 pixel ``(x1, y1, x2, y2)`` of the first albumentations-normalised bbox, or None."""
+    if bboxes is None or len(bboxes) == 0:
+        return None
+    h, w = shape[:2]
+    return np.asarray(bboxes[0][:4], np.float64) * np.array([w, h, w, h], np.float64)
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# Rotation
+# --------------------------------------------------------------------------------------------------------------------
+
+
+def rotation_matrix(
+    angle_deg: float, centre_xy: tuple[float, float], shape: tuple[int, int], expand: bool
+) -> tuple[np.ndarray, tuple[int, int]]:
+    """The 2x3 matrix rotating an image of ``shape`` (h, w) by ``angle_deg`` about ``centre_xy``.
+
+    Positive angles turn the picture counter-clockwise on screen (OpenCV's ``getRotationMatrix2D`` sign).
+
+    Args:
+        angle_deg: rotation angle in degrees.
+        centre_xy: rotation centre ``(x, y)`` in pixels.
+        shape: input ``(h, w)``.
+        expand: enlarge the canvas to the rotated image's bounding box (nothing is cut); the rotated picture is
+            centred on the new canvas, so with ``expand`` the centre only changes nothing but a translation that the
+            re-centring removes. Without it the canvas keeps ``shape``.
+
+    Returns:
+        ``(matrix (2, 3) float64, out_shape (h', w'))``; a point maps as ``matrix @ (x, y, 1)``.
+    """
+    h, w = shape
+    m = cv2.getRotationMatrix2D((float(centre_xy[0]), float(centre_xy[1])), float(angle_deg), 1.0)
+    if not expand:
+        return m, (h, w)
+    # Pixel extents are [-0.5, w - 0.5] x [-0.5, h - 0.5]; rotate their 4 corners.
+    corners = np.array([[-0.5, -0.5, 1], [w - 0.5, -0.5, 1], [w - 0.5, h - 0.5, 1], [-0.5, h - 0.5, 1]])
+    rotated = corners @ m.T
+    lo, hi = rotated.min(axis=0), rotated.max(axis=0)
+    # 1e-9 absorbs round-off so that a 90 degree turn of a 224x224 image stays 224x224.
+    w_out, h_out = (int(math.ceil(v - 1e-9)) for v in hi - lo)
+    m[:, 2] += np.array([(w_out - 1) / 2.0, (h_out - 1) / 2.0]) - (lo + hi) / 2.0
+    return m, (h_out, w_out)
+
+
+class RandomRotate(DualTransform):
+    """Rotate by an angle uniform in ``[-limit_deg, limit_deg]``; image, keypoints and bbox share one 2x3 matrix.
+
+    The rotation is about the centre of the first bbox when ``bboxes`` are passed (pascal_voc), otherwise about the
+    image centre ``((w - 1) / 2, (h - 1) / 2)``. With ``expand`` the canvas grows to hold the whole rotated image
+    (the output shape may differ from the input); then the centre choice only matters through ``expand=False``.
+    Keypoints are transformed in float64 without rounding (their albumentations angle column turns with the image);
+    a bbox becomes the enclosing box of its 4 rotated corners.
+
+    Args:
+        limit_deg: half-range of the angle in degrees (paper: 180).
+        p: probability of applying (paper: 0.9).
+        expand: enlarge the canvas so nothing is cut.
+        border_value: fill value of the uncovered canvas (a number or one per channel).
+        interpolation: OpenCV interpolation flag for the image.
+    """
+
+    def __init__(
+        self,
+        limit_deg: float = 180.0,
+        p: float = 0.9,
+        expand: bool = True,
+        border_value: float | tuple[float, ...] = 0.0,
+        interpolation: int = cv2.INTER_LINEAR,
+    ) -> None:
+        super().__init__(p=_probability(p))
+        self.limit_deg = _positive("limit_deg", limit_deg, allow_zero=True)
+        self.expand = bool(expand)
+        self.border_value = border_value
+        self.interpolation = int(interpolation)
+
+    @property
+    def targets_as_params(self) -> list[str]:
+        return ["image"]
+
+    def get_params_dependent_on_data(self, params: dict[str, Any], data: dict[str, Any]) -> dict[str, Any]:
+        shape = params["shape"]
+        h, w = int(shape[0]), int(shape[1])
+        angle = self.py_random.uniform(-self.limit_deg, self.limit_deg)
+        box = _first_bbox_px(data.get("bboxes"), shape)
+        centre = ((w - 1) / 2.0, (h - 1) / 2.0) if box is None else ((box[0] + box[2]) / 2.0, (box[1] + box[3]) / 2.0)
+        matrix, out_shape = rotation_matrix(angle, centre, (h, w), self.expand)
+        return {"angle_deg": angle, "matrix": matrix, "out_shape": out_shape}
+
+    def _warp(self, img: np.ndarray, matrix: np.ndarray, out_shape: tuple[int, int], flags: int) -> np.ndarray:
+        value = self.border_value
+        border = tuple(float(v) for v in value) if isinstance(value, (tuple, list)) else float(value)
+        return cv2.warpAffine(
+            img, matrix, (out_shape[1], out_shape[0]), flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=border
+        )
+
+    def apply(self, img: np.ndarray, matrix: np.ndarray, out_shape: tuple[int, int], **params: Any) -> np.ndarray:
+        return self._warp(img, matrix, out_shape, self.interpolation)
+
+    def apply_to_mask(
+        self, mask: np.ndarray, matrix: np.ndarray, out_shape: tuple[int, int], **params: Any
+    ) -> np.ndarray:
+        return cv2.warpAffine(mask, matrix, (out_shape[1], out_shape[0]), flags=cv2.INTER_NEAREST)
+
+    def apply_to_keypoints(self, keypoints: np.ndarray, matrix: np.ndarray, **params: Any) -> np.ndarray:
+        out = np.array(keypoints, copy=True)
+        if out.size == 0:
+            return out
+        xy = keypoints[:, :2].astype(np.float64)
+        out[:, :2] = xy @ matrix[:, :2].T + matrix[:, 2]
+        if out.shape[1] > 3:  # albumentations column 3 is the keypoint angle in radians, in [0, 2 pi)
+            turn = math.atan2(matrix[1, 0], matrix[0, 0])
+            out[:, 3] = np.mod(keypoints[:, 3] + turn, 2 * math.pi)
+        return out
+
+    def apply_to_bboxes(
+        self, bboxes: np.ndarray, matrix: np.ndarray, out_shape: tuple[int, int], shape: tuple[int, ...], **params: Any
+    ) -> np.ndarray:
+        out = np.array(bboxes, copy=True)
+        if out.size == 0:
+            return out
+        h, w = shape[:2]
+        box = bboxes[:, :4].astype(np.float64) * np.array([w, h, w, h])
+        corners = np.stack([box[:, [0, 1]], box[:, [2, 1]], box[:, [2, 3]], box[:, [0, 3]]], axis=1)  # (N, 4, 2)
+        rotated = corners @ matrix[:, :2].T + matrix[:, 2]
+        h2, w2 = out_shape
+        lo, hi = rotated.min(axis=1), rotated.max(axis=1)
+        out[:, :4] = np.concatenate([lo, hi], axis=1) / np.array([w2, h2, w2, h2])
+        return out
+
+    def get_transform_init_args_names(self) -> tuple[str, ...]:
+        return ("limit_deg", "expand", "border_value", "interpolation")
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# Elastic warp
+# --------------------------------------------------------------------------------------------------------------------
+
+
+@lru_cache(maxsize=64)
+def _gauss_table(
+    n_pixels: int, n_nodes: int, step: int, first_node: float, sigma: float, transposed: bool = False
+) -> np.ndarray:
+    """(n_pixels, n_nodes) float32 ``g(node_k - c)`` for every integer impulse position ``c``, 1-D unit integral.
+
+    With ``transposed`` the C-contiguous (n_nodes, n_pixels) transpose, for fast column gathers.
+    """
+    nodes = first_node + step * np.arange(n_nodes, dtype=np.float64)
+    u = nodes[None, :] - np.arange(n_pixels, dtype=np.float64)[:, None]
+    table = np.exp(-0.5 * (u / sigma) ** 2) / (math.sqrt(2 * math.pi) * sigma)
+    # Entries below 1e-20 (|u| > 9.4 sigma) would become float32 denormals once multiplied by small amplitudes, which
+    # slows every later product down 100-fold; dropping them changes the
+    # field by less than 1e-18 px.
+    table[table < 1e-20] = 0.0
+    table = np.ascontiguousarray((table.T if transposed else table).astype(np.float32))
+    table.setflags(write=False)
+    return table
+
+
+def _node_layout(n_pixels: int, step: int) -> tuple[int, int, float]:
+    """Coarse nodes for ``cv2.resize`` by ``step``: ``(n_nodes, crop_offset, first_node_position)``.
+
+    ``cv2.resize`` (INTER_LINEAR, integer factor) puts source node ``k`` at destination ``(k + 0.5) step - 0.5``;
+    cropping the destination at ``crop_offset`` puts node 0 at or before pixel 0 and the last node at or after pixel
+    ``n_pixels - 1``, so no pixel is extrapolated (clamped) by ``cv2.resize``.
+    """
+    offset = step // 2  # >= (step - 1) / 2
+    first = 0.5 * step - 0.5 - offset
+    n_nodes = int(math.ceil((n_pixels - 1 - first) / step)) + 1
+    return n_nodes, offset, first
+
+
+class GaussianImpulseField:
+    """The paper's displacement field in closed form: ``d(p) = sum_i a_i G_sigma(p - c_i)``.
+
+    ``G_sigma`` is the unit-integral 2-D Gaussian ``exp(-|u|^2 / (2 sigma^2)) / (2 pi sigma^2)``, i.e. exactly what
+    convolving the impulse images with a normalised Gaussian kernel (``cv2.GaussianBlur``) gives, without truncation
+    and without border reflection. It is separable, ``G(u) = g(u_x) g(u_y)``, which the grid evaluation exploits.
+
+    Args:
+        centres: (N, 2) int ``(x, y)`` impulse positions (pixels; repeats add up).
+        amplitudes: (N, 2) float ``(a_x, a_y)`` impulse displacements in pixels (before smoothing).
+        sigma: Gaussian width in pixels.
+        shape: image ``(h, w)``.
+    """
+
+    def __init__(self, centres: np.ndarray, amplitudes: np.ndarray, sigma: float, shape: tuple[int, int]) -> None:
+        self.centres = np.asarray(centres, np.int64).reshape(-1, 2)
+        self.amplitudes = np.asarray(amplitudes, np.float64).reshape(-1, 2)
+        if len(self.centres) != len(self.amplitudes):
+            raise ValueError(f"GaussianImpulseField: {len(self.centres)} centres but {len(self.amplitudes)} amplitudes")
+        self.sigma = _positive("sigma", sigma)
+        self.shape = (int(shape[0]), int(shape[1]))
+
+    # -- evaluation ---------------------------------------------------------------------------------------------
+    def evaluate(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Field and Jacobian at arbitrary points, summed over all N impulses.
+
+        Args:
+            points: (K, 2) float ``(x, y)`` pixels.
+
+        Returns:
+            ``(d (K, 2) float64, jac (K, 2, 2) float64)`` with ``jac[k, i, j] = d d_i / d x_j``.
+        """
+        p = np.asarray(points, np.float64).reshape(-1, 2)
+        return _field_at(p, *self._all_impulses(), self.sigma)
+
+    def _all_impulses(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        c = self.centres.astype(np.float64)
+        return c[None, :, 0], c[None, :, 1], self.amplitudes.astype(np.float32)[None]
+
+    def _near(self, points: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per point, the impulses within ``radius`` (Chebyshev): ``cx, cy`` (K, M), ``amp`` (K, M, 2), zero-padded."""
+        c = self.centres
+        inside = (np.abs(c[None, :, 0] - points[:, 0:1]) <= radius) & (np.abs(c[None, :, 1] - points[:, 1:2]) <= radius)
+        counts = inside.sum(axis=1)
+        width = max(int(counts.max()), 1)
+        rows, cols = np.nonzero(inside)
+        slot = np.arange(len(rows)) - np.repeat(np.cumsum(counts) - counts, counts)
+        cx, cy = np.zeros((len(points), width)), np.zeros((len(points), width))
+        amp = np.zeros((len(points), width, 2), np.float32)
+        cx[rows, slot], cy[rows, slot], amp[rows, slot] = c[cols, 0], c[cols, 1], self.amplitudes[cols]
+        return cx, cy, amp
+
+    def grid_step(self) -> int:
+        """Node spacing (px) of the coarse grid whose bilinear up-sampling stays within :data:`MAP_TOLERANCE_PX`.
+
+        Linear interpolation with spacing ``s`` errs by at most ``s^2 / 8 max|d''|``. For impulses at uniform random
+        positions ``d_xx`` has standard deviation ``sqrt(sum a^2 / (h w) * 3 / (16 pi sigma^6))``; taking 5 standard
+        deviations as the maximum gives ``s``, capped to ``[1, sigma / 2]``.
+        """
+        h, w = self.shape
+        energy = float(np.max(np.sum(self.amplitudes**2, axis=0))) if len(self.amplitudes) else 0.0
+        std_dxx = math.sqrt(energy / (h * w) * 3.0 / (16.0 * math.pi * self.sigma**6))
+        if std_dxx == 0.0:
+            return max(1, int(self.sigma // 2))
+        step = int(math.sqrt(8.0 * MAP_TOLERANCE_PX / (5.0 * std_dxx)))
+        return int(min(max(step, 1), max(1, self.sigma // 2)))
+
+    def remap_maps(self, step: int | None = None) -> np.ndarray:
+        """(h, w, 2) float32 absolute ``cv2.remap`` map ``p + d(p)`` (channel 0 x, 1 y).
+
+        The field is evaluated exactly (closed form, all N impulses) on nodes every ``step`` pixels (default
+        :meth:`grid_step`), using separability: ``D = Ty^T S (a * Tx[c_x])`` where ``Tx``, ``Ty`` are cached 1-D
+        Gaussian tables and ``S`` sums the impulses of each image row (a segment sum). That is ``N x nodes_x`` work
+        plus one ``(ny, rows) @ (rows, 2 nx)`` matrix product. The absolute map at the nodes is then up-sampled
+        bilinearly by ``cv2.resize``, which reproduces the identity part exactly, so the cost is far below a
+        full-image blur.
+        """
+        h, w = self.shape
+        s = self.grid_step() if step is None else int(step)
+        if s < 1:
+            raise ValueError(f"GaussianImpulseField.remap_maps: step must be >= 1, got {step}")
+        nx, off_x, x0 = _node_layout(w, s)
+        ny, off_y, y0 = _node_layout(h, s)
+        coarse = np.empty((ny, nx, 2), np.float32)
+        coarse[..., 0] = (x0 + s * np.arange(nx, dtype=np.float32))[None, :]
+        coarse[..., 1] = (y0 + s * np.arange(ny, dtype=np.float32))[:, None]
+        if len(self.centres):
+            tx = _gauss_table(w, nx, s, x0, self.sigma)  # (w, nx)
+            ty_t = _gauss_table(h, ny, s, y0, self.sigma, transposed=True)  # (ny, h)
+            a = self.amplitudes.astype(np.float32)
+            left = ty_t[:, self.centres[:, 1]]  # (ny, N)
+            nodes = np.concatenate([left * a[:, 0], left * a[:, 1]], axis=0) @ tx[self.centres[:, 0]]  # (2 ny, nx)
+            coarse[..., 0] += nodes[:ny]
+            coarse[..., 1] += nodes[ny:]
+        if s == 1:
+            return coarse
+        fine = cv2.resize(coarse, (nx * s, ny * s), interpolation=cv2.INTER_LINEAR)
+        return fine[off_y : off_y + h, off_x : off_x + w]
+
+    # -- inversion ----------------------------------------------------------------------------------------------
+    def invert(self, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Solve ``p + d(p) = L`` for every target ``L``: where each input point lands in the warped image.
+
+        Newton's method with the analytic Jacobian, started at ``p = L``; where ``I + J`` is near-singular a damped
+        fixed-point step ``p <- p - (p + d(p) - L) / 2`` replaces the Newton step, and no step is longer than
+        ``2 sigma``. Impulses farther than ``6 sigma`` from the iterate change the field by less than ``1e-8`` of
+        an impulse's peak each, so the first pass sums only impulses within ``8 sigma`` of ``L`` (exact to ~1e-9 px
+        while ``|p - L| <= 2 sigma``). Points that have not converged, moved farther than ``2 sigma``, or lie on a
+        fold (``det(I + J) <= 0``: the map is not one-to-one there and other solutions exist) are solved again over
+        all impulses from ``p = L - d(L)``; of the converged solutions the one nearest ``L`` is kept. A point that
+        never reaches :data:`SOLVE_TOLERANCE_PX` keeps its lowest-residual iterate and a ``RuntimeWarning`` says
+        so; for fields with ``|J| < 1`` (the map is then a bijection), which includes the paper's parameters, this
+        does not happen.
+
+        Args:
+            targets: (K, 2) float ``(x, y)`` input-image points (inside or outside the image).
+
+        Returns:
+            ``(points (K, 2) float64, converged (K,) bool)``.
+        """
+        lm = np.asarray(targets, np.float64).reshape(-1, 2)
+        if len(lm) == 0 or len(self.centres) == 0:
+            return lm.copy(), np.ones(len(lm), bool)
+        h, w = self.shape
+        radius = 8.0 * self.sigma
+        # Neighbour lists pay off only for many impulses spread over an image much larger than the 16 sigma window.
+        local = self._near(lm, radius) if len(self.centres) > 3000 and (2 * radius) ** 2 < 0.25 * h * w else None
+        full = self._all_impulses()
+        p, res, det = self._newton(lm, lm.copy(), full if local is None else local)
+        retry = (res >= SOLVE_TOLERANCE_PX) | (det <= 0) | (np.abs(p - lm).max(axis=1) > 2 * self.sigma)
+        if np.any(retry):
+            which = np.flatnonzero(retry)
+            sub = lm[which]
+            d0, _ = self.evaluate(sub)
+            p2, res2, _ = self._newton(sub, sub - d0, full)
+            p1, res1, _ = self._newton(sub, sub.copy(), full)
+            ok1, ok2 = res1 < SOLVE_TOLERANCE_PX, res2 < SOLVE_TOLERANCE_PX
+            near2 = np.linalg.norm(p2 - sub, axis=1) < np.linalg.norm(p1 - sub, axis=1)
+            take2 = (ok2 & ~ok1) | (ok2 & ok1 & near2) | (~ok1 & ~ok2 & (res2 < res1))
+            p[which] = np.where(take2[:, None], p2, p1)
+            res[which] = np.where(take2, res2, res1)
+        converged = res < SOLVE_TOLERANCE_PX
+        if not np.all(converged):
+            warnings.warn(
+                f"ElasticWarp: {int((~converged).sum())} landmark(s) did not converge (worst residual "
+                f"{float(res.max()):.3g} px, sigma={self.sigma}); kept the lowest-residual estimate",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+        return p, converged
+
+    def _newton(
+        self, lm: np.ndarray, p: np.ndarray, impulses: tuple[np.ndarray, np.ndarray, np.ndarray]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Newton iterations for ``p + d(p) = lm``.
+
+        Returns ``(best p, its residual bound (K,), det(I + J) there)``. The residual is the evaluated one, or,
+        after a final pure Newton step ``delta``, the Taylor bound ``B |delta|^2`` with ``B`` from
+        :meth:`_hessian_bound` (the remainder of the linearisation that Newton zeroes), which saves re-evaluating
+        the field just to confirm convergence.
+        """
+        best = p.copy()
+        best_res = np.full(len(lm), np.inf)
+        det = np.ones(len(lm))
+        limit = 2.0 * self.sigma  # the field changes on the scale sigma: never jump further per iteration
+        bound = self._hessian_bound()
+        for _ in range(_MAX_NEWTON_ITERATIONS):
+            d, jac = _field_at(p, *impulses, self.sigma)
+            r = p + d - lm
+            res = np.hypot(r[:, 0], r[:, 1])
+            a11, a12 = 1.0 + jac[:, 0, 0], jac[:, 0, 1]
+            a21, a22 = jac[:, 1, 0], 1.0 + jac[:, 1, 1]
+            det_p = a11 * a22 - a12 * a21
+            better = res < best_res
+            best[better], best_res[better], det[better] = p[better], res[better], det_p[better]
+            todo = best_res >= SOLVE_TOLERANCE_PX
+            if not np.any(todo):
+                break
+            safe = np.abs(det_p) > 1e-3
+            inv = 1.0 / np.where(safe, det_p, 1.0)
+            step = np.stack([(a22 * r[:, 0] - a12 * r[:, 1]) * inv, (a11 * r[:, 1] - a21 * r[:, 0]) * inv], axis=1)
+            step[~safe] = 0.5 * r[~safe]
+            norm = np.hypot(step[:, 0], step[:, 1])
+            step *= np.minimum(1.0, limit / np.maximum(norm, 1e-300))[:, None]
+            p = p - step
+            certified = safe & (norm <= limit) & (bound * norm * norm < 0.1 * SOLVE_TOLERANCE_PX)
+            if np.all(certified | ~todo):
+                take = todo & (bound * norm * norm < best_res)
+                best[take], best_res[take] = p[take], bound * norm[take] ** 2
+                break
+        return best, best_res, det
+
+    def _hessian_bound(self) -> float:
+        """``B`` with ``|r(p + delta) - r(p) - (I + J) delta| <= B |delta|^2`` everywhere.
+
+        Along any unit direction the second derivative of the unit-integral Gaussian is at most ``1 / (2 pi
+        sigma^4)`` in magnitude (at its centre), so ``B = sqrt(S_x^2 + S_y^2) / (4 pi sigma^4)`` with
+        ``S_c = sum_i |a_ic|``.
+        """
+        sums = np.abs(self.amplitudes).sum(axis=0)
+        return float(np.hypot(sums[0], sums[1]) / (4.0 * math.pi * self.sigma**4))
+
+
+def _field_at(
+    p: np.ndarray, cx: np.ndarray, cy: np.ndarray, amp: np.ndarray, sigma: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Closed-form field and Jacobian at ``p (K, 2)``.
+
+    Impulses come as positions ``cx, cy`` (K or 1, M) float64 and amplitudes ``amp`` (K or 1, M, 2) float32, zero
+    amplitudes padding ragged neighbour lists. Offsets are taken in float64 and rounded to float32 afterwards
+    (exact to ~1e-6 px for the impulses that matter), the sums run in float32 (relative error ~1e-7 of the field).
+
+    Returns:
+        ``(d (K, 2) float64, jac (K, 2, 2) float64)``.
+    """
+    s2 = sigma * sigma
+    ux = (p[:, 0:1] - cx).astype(np.float32)
+    uy = (p[:, 1:2] - cy).astype(np.float32)
+    weights = np.empty((len(p), 3, ux.shape[1]), np.float32)
+    g = weights[:, 0]
+    np.multiply(ux, ux, out=g)
+    g += uy * uy
+    g *= np.float32(-0.5 / s2)
+    # Clamp at exp(-60) ~ 1e-26 of the peak: smaller float32 values become denormals, 100x slower in every product.
+    np.maximum(g, np.float32(-60.0), out=g)
+    np.exp(g, out=g)
+    g *= np.float32(1.0 / (2.0 * math.pi * s2))
+    np.multiply(g, ux, out=weights[:, 1])
+    np.multiply(g, uy, out=weights[:, 2])
+    if amp.shape[0] == 1:  # shared impulses: one (3 K, M) @ (M, 2) product
+        sums = (weights.reshape(-1, weights.shape[2]) @ amp[0]).reshape(len(p), 3, 2)
+    else:
+        sums = np.matmul(weights, amp)
+    sums = sums.astype(np.float64)  # (K, 3, 2): [d; sum g u_x a; sum g u_y a]
+    jac = sums[:, 1:, :].transpose(0, 2, 1) * (-1.0 / s2)
+    return sums[:, 0, :], jac
+
+
+def sample_elastic_field(
+    shape: tuple[int, int], n_samples: int, alpha: float, sigma: float, rng: np.random.Generator
+) -> GaussianImpulseField:
+    """Draw the paper's field: ``n_samples`` pixel positions uniform over the image (with replacement), each with a
+    displacement uniform in ``[-alpha, alpha]`` in x and in y.
+
+    Args:
+        shape: image ``(h, w)``.
+        n_samples: number of impulses nS.
+        alpha: impulse amplitude bound in pixels.
+        sigma: Gaussian width in pixels.
+        rng: the numpy generator to draw from.
+    """
+    h, w = int(shape[0]), int(shape[1])
+    centres = np.empty((n_samples, 2), np.int64)
+    centres[:, 0] = rng.integers(0, w, n_samples)
+    centres[:, 1] = rng.integers(0, h, n_samples)
+    amplitudes = rng.uniform(-alpha, alpha, (n_samples, 2))
+    return GaussianImpulseField(centres, amplitudes, sigma, (h, w))
+
+
+def perimeter_points(box: np.ndarray, per_edge: int = _PERIMETER_POINTS_PER_EDGE) -> np.ndarray:
+    """(4 per_edge, 2) points along the outline of the pixel box ``(x1, y1, x2, y2)``, corners included."""
+    x1, y1, x2, y2 = (float(v) for v in box[:4])
+    t = np.linspace(0.0, 1.0, per_edge, endpoint=False)
+    top = np.stack([x1 + t * (x2 - x1), np.full_like(t, y1)], 1)
+    right = np.stack([np.full_like(t, x2), y1 + t * (y2 - y1)], 1)
+    bottom = np.stack([x2 - t * (x2 - x1), np.full_like(t, y2)], 1)
+    left = np.stack([np.full_like(t, x1), y2 - t * (y2 - y1)], 1)
+    return np.concatenate([top, right, bottom, left])
+
+
+class ElasticWarp(DualTransform):
+    """The paper's elastic warp, with landmarks moved exactly to where their pixel went.
+
+    Sample ``n_samples`` pixel positions uniformly; give each a displacement uniform in ``[-alpha, alpha]`` in x
+    and y (every other entry of the two displacement images is 0); convolve both with a Gaussian of width ``sigma``;
+    output pixel ``p`` takes input pixel ``p + d(p)`` (``cv2.remap``). The smoothed field is computed in closed form
+    (:class:`GaussianImpulseField`), never by a full-image blur; each landmark ``L`` goes to the solution ``p`` of
+    ``p + d(p) = L`` (Newton, sub-pixel), and the bbox to the enclosing box of its outline points (4 per edge,
+    corners included) taken through the same inverse.
+
+    **How alpha scales the shift.** The Gaussian is normalised to unit integral (as ``cv2.GaussianBlur`` does), so a
+    lone impulse of amplitude ``a`` displaces its centre by ``a / (2 pi sigma^2)`` and its neighbourhood by
+    ``a / (2 pi sigma^2) exp(-r^2 / (2 sigma^2))``: at most ``alpha / (2 pi sigma^2)`` = 0.16 px for the paper's
+    ``alpha = 100, sigma = 10``. Impulses overlap, so with density ``rho = n_samples / (h w)`` each displacement
+    component is close to normal with standard deviation ``(alpha / sigma) sqrt(rho / (12 pi))``, linear in alpha,
+    proportional to the square root of nS and to ``1 / sigma``; the largest shift over an image is about 3.5 to 4
+    of those. At 224 x 224 with alpha = 100, sigma = 10: nS = 2000 gives 0.33 px standard deviation (about 1.2 px
+    at most); nS = h w (every pixel, the density of albumentations' ElasticTransform) gives 1.6 px (about 5.6 px
+    at most). The Jacobian stays far below 1 there, so the warp is one-to-one and the inversion is unique.
+
+    **Default nS = 2000.** The paper does not fix nS; 2000 impulses at the network's 224 x 224 input keep the warp
+    gentle and sub-pixel accurate at low cost (raise ``alpha`` for stronger warps: it costs nothing). The cost of
+    the field is ``min(nS, h) x (h / s) x (w / s)`` for node spacing ``s``, so very dense nS at large images costs
+    about as much as a blur.
+
+    Args:
+        n_samples: nS, the number of impulses.
+        alpha: impulse amplitude bound in pixels (paper, best on CTU: 100).
+        sigma: Gaussian width in pixels (paper, best on CTU: 10).
+        p: probability of applying.
+        border_mode: OpenCV border mode for pixels whose source lies outside the image.
+        border_value: fill value when ``border_mode`` is ``cv2.BORDER_CONSTANT``.
+        interpolation: OpenCV interpolation flag for the image.
+    """
+
+    def __init__(
+        self,
+        n_samples: int = 2000,
+        alpha: float = 100.0,
+        sigma: float = 10.0,
+        p: float = 0.5,
+        border_mode: int = cv2.BORDER_REFLECT_101,
+        border_value: float | tuple[float, ...] = 0.0,
+        interpolation: int = cv2.INTER_LINEAR,
+    ) -> None:
+        super().__init__(p=_probability(p))
+        if int(n_samples) != n_samples or n_samples < 0:
+            raise ValueError(f"ElasticWarp: n_samples must be an integer >= 0, got {n_samples!r}")
+        self.n_samples = int(n_samples)
+        self.alpha = _positive("alpha", alpha, allow_zero=True)
+        self.sigma = _positive("sigma", sigma)
+        self.border_mode = int(border_mode)
+        self.border_value = border_value
+        self.interpolation = int(interpolation)
+
+    @property
+    def targets_as_params(self) -> list[str]:
+        return ["image"]
+
+    def get_params_dependent_on_data(self, params: dict[str, Any], data: dict[str, Any]) -> dict[str, Any]:
+        shape = params["shape"]
+        h, w = int(shape[0]), int(shape[1])
+        field = sample_elastic_field((h, w), self.n_samples, self.alpha, self.sigma, self.random_generator)
+        # Keypoints and bbox outlines are inverted together in one Newton solve; apply_to_* pick their rows.
+        keypoints = data.get("keypoints")
+        kp_xy = np.zeros((0, 2)) if keypoints is None or len(keypoints) == 0 else np.asarray(keypoints)[:, :2]
+        bboxes = data.get("bboxes")
+        outlines = (
+            np.zeros((0, 2))
+            if bboxes is None or len(bboxes) == 0
+            else np.concatenate([perimeter_points(b[:4] * np.array([w, h, w, h])) for b in np.asarray(bboxes, float)])
+        )
+        moved = field.invert(np.concatenate([kp_xy, outlines]))[0]
+        return {
+            "field": field,
+            "maps": field.remap_maps(),
+            "solved": (np.array(kp_xy, np.float64), moved[: len(kp_xy)], moved[len(kp_xy) :]),
+        }
+
+    def _remap(self, img: np.ndarray, maps: np.ndarray, interpolation: int) -> np.ndarray:
+        value = self.border_value
+        border = tuple(float(v) for v in value) if isinstance(value, (tuple, list)) else float(value)
+        return cv2.remap(img, maps, None, interpolation, borderMode=self.border_mode, borderValue=border)
+
+    def apply(self, img: np.ndarray, maps: np.ndarray, **params: Any) -> np.ndarray:
+        return self._remap(img, maps, self.interpolation)
+
+    def apply_to_mask(self, mask: np.ndarray, maps: np.ndarray, **params: Any) -> np.ndarray:
+        return self._remap(mask, maps, cv2.INTER_NEAREST)
+
+    def apply_to_keypoints(
+        self,
+        keypoints: np.ndarray,
+        field: GaussianImpulseField,
+        solved: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+        **params: Any,
+    ) -> np.ndarray:
+        out = np.array(keypoints, copy=True)
+        if out.size == 0:
+            return out
+        xy = np.asarray(keypoints[:, :2], np.float64)
+        if solved is not None and solved[0].shape == xy.shape and np.array_equal(solved[0], xy):
+            out[:, :2] = solved[1]
+        else:  # keypoints other than those seen when the parameters were drawn (e.g. a replay)
+            out[:, :2] = field.invert(xy)[0]
+        return out
+
+    def apply_to_bboxes(
+        self,
+        bboxes: np.ndarray,
+        field: GaussianImpulseField,
+        shape: tuple[int, ...],
+        solved: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+        **params: Any,
+    ) -> np.ndarray:
+        out = np.array(bboxes, copy=True)
+        if out.size == 0:
+            return out
+        h, w = shape[:2]
+        scale = np.array([w, h, w, h], np.float64)
+        per_box = 4 * _PERIMETER_POINTS_PER_EDGE
+        if solved is not None and len(solved[2]) == per_box * len(bboxes):
+            moved = solved[2]
+        else:
+            moved = field.invert(np.concatenate([perimeter_points(b * scale) for b in bboxes[:, :4].astype(float)]))[0]
+        moved = moved.reshape(len(bboxes), per_box, 2)
+        out[:, :4] = np.concatenate([moved.min(axis=1), moved.max(axis=1)], axis=1) / scale
+        return out
+
+    def get_transform_init_args_names(self) -> tuple[str, ...]:
+        return ("n_samples", "alpha", "sigma", "border_mode", "border_value", "interpolation")
+
+
+def warp_with_landmarks(
+    image: np.ndarray, landmarks: np.ndarray, field: GaussianImpulseField, border_mode: int = cv2.BORDER_REFLECT_101
+) -> tuple[np.ndarray, np.ndarray]:
+    """Warp ``image (H, W, C)`` by ``field`` and move ``landmarks (K, 2)`` with it, outside :class:`A.Compose`.
+
+    Returns:
+        ``(warped (H, W, C) same dtype, landmarks (K, 2) float64)``; rows are never dropped.
+    """
+    warped = cv2.remap(image, field.remap_maps(), None, cv2.INTER_LINEAR, borderMode=border_mode)
+    return warped, field.invert(landmarks)[0]
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# Factory
+# --------------------------------------------------------------------------------------------------------------------
+
+
+def build_augment(
+    rotation: dict[str, Any] | None = None, elastic: dict[str, Any] | None = None, seed: int | None = None
+) -> A.Compose:
+    """The augmentation pipeline: :class:`RandomRotate` then :class:`ElasticWarp`, either may be omitted.
+
+    Call it as ``aug(image=img, keypoints=lms, bboxes=[bbox])`` with ``lms (K, 2)`` pixels and ``bbox`` pascal_voc
+    ``(x1, y1, x2, y2)``; the result's ``keypoints`` has the same K rows in the same order (mark those outside the
+    output image invisible yourself). The bbox list may be empty (then rotation is about the image centre).
+    albumentations clips a returned bbox to the output image and drops one that ends up entirely outside.
+
+    Args:
+        rotation: keyword arguments of :class:`RandomRotate` (``limit_deg``, ``p``, ``expand``, ``border_value``),
+            or None for no rotation.
+        elastic: keyword arguments of :class:`ElasticWarp` (``n_samples``, ``alpha``, ``sigma``, ``p``, ...), or
+            None for no warp.
+        seed: seed of every random stream (None: from the OS). Give each DataLoader worker its own, e.g. with
+            :func:`worker_seed`, through ``aug.set_random_seed``.
+    """
+    transforms: list[DualTransform] = []
+    for name, cls, kwargs in (("rotation", RandomRotate, rotation), ("elastic", ElasticWarp, elastic)):
+        if kwargs is None:
+            continue
+        try:
+            transforms.append(cls(**dict(kwargs)))
+        except TypeError as err:
+            raise ValueError(f"build_augment: bad {name} config {dict(kwargs)}: {err}") from err
+    return A.Compose(
+        transforms,
+        keypoint_params=A.KeypointParams(format="xy", remove_invisible=False),
+        bbox_params=A.BboxParams(format="pascal_voc", label_fields=[]),
+        seed=seed,
+    )
+
+
+def worker_seed(base_seed: int, worker_id: int, epoch: int = 0) -> int:
+    """A distinct, reproducible 32-bit seed for DataLoader worker ``worker_id`` in ``epoch``.
+
+    albumentations 2.0.8 copies one random state into every worker; calling
+    ``aug.set_random_seed(worker_seed(seed, worker_id, epoch))`` from ``worker_init_fn`` gives each worker its own
+    stream and makes an epoch reproducible from ``seed``.
+    """
+    if worker_id < 0 or epoch < 0:
+        raise ValueError(f"worker_seed: worker_id and epoch must be >= 0, got {worker_id}, {epoch}")
+    state = np.random.SeedSequence([int(base_seed) & 0xFFFFFFFF, int(worker_id), int(epoch)]).generate_state(1)
+    return int(state[0])
