@@ -13,7 +13,7 @@ created by that step.
 The machine is shared with other jobs: the load average is printed with the tables, and the forward variants are
 timed round-robin so that load changes hit them alike.
 
-Usage: ``python benchmarks/bench_network.py [--repeats 5] [--threads N] [--paper-train-batch 4] [--only small]``.
+Usage: ``python benchmarks/bench_network.py [--repeats 5] [--threads 1] [--paper-train-batch 4] [--only small]``.
 """
 
 from __future__ import annotations
@@ -147,7 +147,9 @@ def main() -> None:
     parser.add_argument("--paper-train-batch", type=int, default=4, help="training-step batch of the paper config")
     parser.add_argument("--small-train-batch", type=int, default=16)
     parser.add_argument("--only", choices=["paper", "small"], default=None)
-    parser.add_argument("--threads", type=int, default=torch.get_num_threads(), help="torch and onnxruntime threads")
+    # Default 1: this shared 2-core machine gives about one core of real throughput, and multi-threaded torch slows
+    # down badly when the cores are oversubscribed (its per-operator thread barriers wait for descheduled threads).
+    parser.add_argument("--threads", type=int, default=1, help="torch and onnxruntime intra-op threads (default 1)")
     args = parser.parse_args()
     threads = args.threads
     torch.set_num_threads(threads)
