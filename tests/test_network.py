@@ -223,3 +223,14 @@ def test_a_few_training_steps_reduce_the_loss_on_a_fixed_batch() -> None:
         opt.step()
         losses.append(loss.item())
     assert losses[-1] < 0.7 * losses[0]
+
+
+def test_eight_orientations_build_and_hold_an_eighth_of_the_conv_parameters() -> None:
+    oriented = build_model("small", orientations=8, input_size=64, width_mult=0.5)
+    plain = build_model("liu_lu_vgg16", input_size=64, width_mult=0.5)
+    with torch.no_grad():
+        out = oriented.eval()(torch.randn(1, 3, 64, 64))
+    assert out["heatmaps"].shape == (1, NUM_LANDMARKS, 64, 64)
+    layers, plain_layers = dict(oriented.backbone.layers.named_children()), dict(plain.backbone.layers.named_children())
+    for name in oriented.backbone.conv_layer_names():
+        assert 8 * count(layers[name]) == count(plain_layers[name])
