@@ -250,3 +250,47 @@ def test_hanging_holds_two_points_and_the_rest_hangs_below() -> None:
             w.reset("ironed")
     finally:
         w.close()
+
+
+def test_flat_landmarks_stay_visible_at_grazing_angles() -> None:
+    """Where a depth-buffer test breaks down (the sheet is nearly edge-on), the ray cast still sees the landmarks."""
+    from cml.robot.sim.scene import CameraSpec
+    from cml.robot.sim.world import GarmentWorld
+
+    low = CameraSpec("low", (0.0, -1.5, 0.12), (0.0, 0.0, 0.0), 40.0, 320, 240)  # about 4.5 degrees elevation
+    w = GarmentWorld(make_garment("tee", spacing_m=0.05), cameras=(low,))
+    try:
+        w.reset("flat", settle_s=0.0)
+        obs = w.observe("low", depth=False, mask=False)
+        assert obs.landmarks_visible is not None
+        assert np.array_equal(obs.landmarks_visible, w.garment.has_landmark.astype(np.uint8))
+    finally:
+        w.close()
+
+
+def test_visibility_rule_other_cloth_hides_own_triangles_do_not() -> None:
+    """Hidden = the first hit before the landmark is a flex element not adjacent to it."""
+    import mujoco
+
+    from cml.robot.sim.render import landmark_visibility, point_on_triangles
+    from cml.robot.sim.world import GarmentWorld
+
+    g = make_garment("towel", spacing_m=0.05)
+    w = GarmentWorld(g)
+    try:
+        vid = int(g.landmark_vertex[SLOT["right_collar"]])
+        tris = {vid: g.triangles[np.any(g.triangles == vid, axis=1)]}
+        # A flap laid over the corner: the first hit is cloth that does not touch the landmark.
+        w.set_vertices(apply_folds(g.vertices, [Fold((0.1, 0.0), (-1.0, 0.0), under=False)]) + [0.0, 0.0, 0.0021])
+        cam = w.data.cam_xpos[0].copy()
+        vec = w.vertices()[vid] - cam
+        dist = float(np.linalg.norm(vec))
+        t = mujoco.mj_rayFlex(w.model, w.data, 0, 0, 0, 1, 0, 0, cam, vec / dist, np.zeros(1, np.int32))
+        hit = cam + t * vec / dist
+        assert 0 <= t < dist - 2e-3 and not point_on_triangles(hit, w.vertices()[tris[vid]])
+        assert not landmark_visibility(w.model, w.data, cam, np.array([vid]), tris)[0]
+        # A hit on one of the landmark's own triangles counts as seeing it.
+        own = w.vertices()[tris[vid]]
+        assert point_on_triangles(own[0].mean(0), own) and not point_on_triangles(own[0].mean(0) + [0, 0, 0.01], own)
+    finally:
+        w.close()

@@ -2,17 +2,21 @@
 
 Visibility of a landmark is decided by a ray cast against the cloth, not by a depth-buffer test (unreliable at
 grazing angles): a ray from the camera centre towards the landmark vertex is intersected with the flex faces
-(``mujoco.mj_rayFlex``, which also reports the vertex nearest to the hit). The landmark is visible when
+(``mujoco.mj_rayFlex``, which hits the sheet's mid-surface) and with the drawn geoms (``mujoco.mj_ray``). The
+landmark is visible when
 
-* nothing is hit before the landmark (the hit lies within ``tol_m`` of the landmark's distance), or
-* the first hit lies on the landmark's own neighbourhood of the surface: the reported vertex is within two
-  mesh edges of the landmark vertex (the ray grazes the triangles around the landmark itself);
+* nothing is hit before the landmark (the first hit lies within ``tol_m`` of the landmark's distance), or
+* the first hit lies on a flex element adjacent to the landmark vertex (a triangle that contains it). A ray aimed at
+  a vertex meets the vertex's own (planar) triangles only at the vertex or when it runs within a triangle's plane,
+  so this guard only decides grazing, edge-on rays and numerical ties, but it keeps the rule exact there;
 
-and it is hidden when the first hit is a flex element that is not adjacent to the landmark, or any visible
-(drawn) geom is hit first (``mujoco.mj_ray``; the grippers live in a geom group that is not drawn).
+and it is hidden when the first hit is a flex element not adjacent to the landmark (another part or layer of the
+cloth) or a drawn geom (the grippers live in a geom group that is not drawn).
 """
 
 from __future__ import annotations
+
+from collections.abc import Mapping
 
 import mujoco
 import numpy as np
@@ -91,7 +95,7 @@ def landmark_visibility(
     data: mujoco.MjData,
     camera_xyz: np.ndarray,
     vertex_ids: np.ndarray,
-    neighbours: list[set[int]],
+    vertex_triangles: Mapping[int, np.ndarray],
     flex_id: int = 0,
     tol_m: float = 2e-3,
 ) -> np.ndarray:
@@ -102,7 +106,7 @@ def landmark_visibility(
         data: its current state (after ``mj_forward``).
         camera_xyz: (3,) camera centre, world metres.
         vertex_ids: (K,) flex vertex index per landmark, -1 for an absent landmark (reported not visible).
-        neighbours: per flex vertex, the vertex ids of its own surface patch (e.g. its 2-ring).
+        vertex_triangles: for each landmark vertex, (T_v, 3) the vertex ids of the triangles that contain it.
         flex_id: the cloth's flex index.
         tol_m: how far before the landmark a hit still counts as the landmark itself.
 
@@ -112,12 +116,13 @@ def landmark_visibility(
     cam = np.asarray(camera_xyz, np.float64)
     out = np.zeros(len(vertex_ids), bool)
     hit_vertex = np.zeros(1, np.int32)
-    geom = np.zeros(1, np.int32)
     adr = int(model.flex_vertadr[flex_id])
+    xpos = data.flexvert_xpos[adr : adr + int(model.flex_vertnum[flex_id])]
+    geom = np.zeros(1, np.int32)
     for k, vid in enumerate(np.asarray(vertex_ids).tolist()):
         if vid < 0:
             continue
-        target = data.flexvert_xpos[adr + vid]
+        target = xpos[vid]
         vec = target - cam
         dist = float(np.linalg.norm(vec))
         unit = vec / dist
@@ -128,5 +133,22 @@ def landmark_visibility(
         if t_flex < 0 or t_flex >= dist - tol_m:
             out[k] = True
         else:
-            out[k] = int(hit_vertex[0]) in neighbours[vid]
+            out[k] = point_on_triangles(cam + t_flex * unit, xpos[vertex_triangles[vid]])
     return out
+
+
+def point_on_triangles(point: np.ndarray, triangles: np.ndarray, tol_m: float = 1e-6) -> bool:
+    """Whether ``point`` (3,) lies on one of ``triangles`` (T, 3, 3) world metres (within ``tol_m``)."""
+    a, b, c = triangles[:, 0], triangles[:, 1], triangles[:, 2]
+    ab, ac, ap = b - a, c - a, point - a
+    n = np.cross(ab, ac)
+    area2 = np.linalg.norm(n, axis=1)
+    ok = area2 > 1e-12
+    n_unit = n[ok] / area2[ok, None]
+    off_plane = np.abs(np.sum(ap[ok] * n_unit, axis=1))
+    # Barycentric coordinates of the projection onto each triangle's plane.
+    w_c = np.sum(np.cross(ab[ok], ap[ok]) * n_unit, axis=1) / area2[ok]
+    w_b = np.sum(np.cross(ap[ok], ac[ok]) * n_unit, axis=1) / area2[ok]
+    eps = tol_m / np.sqrt(area2[ok])
+    inside = (w_b >= -eps) & (w_c >= -eps) & (w_b + w_c <= 1 + eps) & (off_plane <= tol_m)
+    return bool(np.any(inside))

@@ -90,7 +90,8 @@ class GarmentWorld:
         self._mocap = [int(m.body_mocapid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"gripper{i}")])
                        for i in range(NUM_GRIPPERS)]
         self._eq = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, f"grasp{i}") for i in range(NUM_GRIPPERS)]
-        self._neighbours = garment.vertex_neighbours(rings=2)
+        tri = garment.triangles
+        self._vertex_triangles = {int(v): tri[np.any(tri == v, axis=1)] for v in garment.landmark_vertex if v >= 0}
         self._renderer: FrameRenderer | None = None
         self._rest_z = physics.radius_m + 1e-4
         mujoco.mj_forward(m, self.data)
@@ -310,7 +311,7 @@ class GarmentWorld:
         uv, z = project_points(np.nan_to_num(xyz), k, ext)
         in_pic = has & (z > 0) & (uv[:, 0] >= -0.5) & (uv[:, 0] <= w - 0.5) & (uv[:, 1] >= -0.5) & (uv[:, 1] <= h - 0.5)
         seen = landmark_visibility(
-            self.model, self.data, self.data.cam_xpos[cam_id], self.garment.landmark_vertex, self._neighbours
+            self.model, self.data, self.data.cam_xpos[cam_id], self.garment.landmark_vertex, self._vertex_triangles
         )
         px = np.where(has[:, None], np.nan_to_num(uv), 0.0).astype(np.float32)
         return Observation(
