@@ -22,14 +22,14 @@ from typing import Any, Final, Literal
 
 from torch import Tensor, nn
 
-from cml.data.tables import NUM_CATEGORIES, NUM_LANDMARKS
+from cml.data.tables import IMAGE_MEAN, IMAGE_STD, NUM_CATEGORIES, NUM_LANDMARKS
 from cml.models.attention import AttentionBranch
 from cml.models.backbone import VGGBackbone
 from cml.models.heads import CategoryAttributeHead, LandmarkBranch
 
-#: ImageNet statistics the network input is normalised with (RGB, on [0, 1] pixel values).
-IMAGENET_MEAN: Final[tuple[float, float, float]] = (0.485, 0.456, 0.406)
-IMAGENET_STD: Final[tuple[float, float, float]] = (0.229, 0.224, 0.225)
+#: ImageNet statistics the network input is normalised with (the one definition lives in cml.data.tables).
+IMAGENET_MEAN: Final[tuple[float, float, float]] = IMAGE_MEAN
+IMAGENET_STD: Final[tuple[float, float, float]] = IMAGE_STD
 #: Input sides must be multiples of this (five 2×2 pools).
 INPUT_MULTIPLE: Final[int] = 32
 
