@@ -89,6 +89,10 @@ def test_bad_arguments_are_refused(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_physical_mode_writes_crumpled_samples(tmp_path: Path) -> None:
-    manifest = generate(_config(tmp_path, count=2, mode="physical"))
-    assert manifest["counts"]["state"] == {"crumbled": 2}  # type: ignore[index]
+def test_physical_mode_writes_crumpled_and_hanging_samples(tmp_path: Path) -> None:
+    manifest = generate(_config(tmp_path, count=8, mode="physical"))
+    states = manifest["counts"]["state"]  # type: ignore[index]
+    assert set(states) == {"crumbled", "hanging"} and sum(states.values()) == 8
+    for i in range(8):
+        rec = json.loads((tmp_path / "gt" / f"{i:06d}.json").read_text())
+        assert (rec["camera"] == "front") == (rec["state"] == "hanging")

@@ -19,7 +19,9 @@ order, and a rerun skips samples whose ``gt/<stem>.json`` exists, then rewrites 
 Modes:
 * ``geometric``: analytic folds of the flat mesh (the named folded states with jittered lines, or 1-3 random
   folds), no physics; random in-plane pose.
-* ``physical``: the garment is picked at random points, lifted, dropped and settled (1-2 drops) in MuJoCo.
+* ``physical``: the garment is picked at random points, lifted, dropped and settled (1-2 drops) in MuJoCo, or
+  (:data:`HANGING_FRACTION` of the samples) hangs from the two grippers as in the In-Lab scene, seen by the
+  ``front`` camera.
 """
 
 from __future__ import annotations
@@ -45,6 +47,8 @@ GENERATOR_VERSION = "1.0"
 MODES = ("geometric", "physical")
 CAMERAS = ("top", "oblique")
 SPLITS = ("train",) * 8 + ("val", "test")
+#: Share of ``physical`` samples that hang from the two grippers (the In-Lab scene, seen by the ``front`` camera).
+HANGING_FRACTION = 0.3
 
 CSV_COLUMNS: list[str] = (
     ["image_name", "x_1", "y_1", "x_2", "y_2", "evaluation_status", "category_label", "category_name", "category_type"]
@@ -135,6 +139,9 @@ def make_sample(cfg: SynthConfig, index: int) -> dict[str, object]:
     garment = make_garment(kind, params, cfg.spacing_m)
     appearance = sample_appearance(rng)
     cam_name = cfg.cameras[int(rng.integers(len(cfg.cameras)))]
+    hanging = cfg.mode == "physical" and rng.random() < HANGING_FRACTION
+    if hanging:
+        cam_name = "front"
     spec = next(c for c in DEFAULT_CAMERAS if c.name == cam_name).with_size(cfg.width_px, cfg.height_px)
     world = GarmentWorld(garment, appearance=appearance, cameras=(spec,))
     folds_rec: list[dict[str, object]] = []
@@ -152,8 +159,11 @@ def make_sample(cfg: SynthConfig, index: int) -> dict[str, object]:
             v[:, 2] += world.physics.radius_m + 1e-4
             world.set_vertices(v)
         else:
-            state = "crumbled"
-            world.crumple(rng, drops=int(rng.integers(1, 3)))
+            state = "hanging" if hanging else "crumbled"
+            if hanging:
+                world.hang()
+            else:
+                world.crumple(rng, drops=int(rng.integers(1, 3)))
         obs = world.observe(cam_name)
         vertices_hash = _hash(world.vertices())
     finally:
