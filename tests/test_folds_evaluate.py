@@ -106,3 +106,12 @@ def test_real_captures_get_a_pick_and_place_on_the_table(tmp_path: Path) -> None
     if (root / "ctu-samples" / "cloA02321.yaml").is_file():
         ctu = real["ctu"]
         assert ctu is not None and len(ctu["improved"]["angle_to_fold_normals_deg"]) == 2
+
+
+@pytest.mark.slow
+def test_improved_beats_paper_and_do_nothing_on_the_benchmark() -> None:
+    records = run_benchmark(10, seed=2, methods=("paper", "improved", "do-nothing"))
+    rows = {r["method"]: r for r in summarise(records) if r["scene_type"] == "all"}
+    assert rows["do-nothing"]["success"] == 0.0
+    assert rows["improved"]["success"] >= 0.5
+    assert rows["improved"]["success_ci"][0] > rows["paper"]["success_ci"][1]
