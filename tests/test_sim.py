@@ -228,6 +228,15 @@ def test_same_seed_same_hashes() -> None:
     assert run(8)[0] != first[0]
 
 
+def test_reset_forgets_the_history(towel_world) -> None:  # type: ignore[no-untyped-def]
+    w = towel_world
+    w.reset("crumbled", seed=3)
+    first = _sha(w.vertices())
+    w.pick_place(w.vertices()[0], np.array([0.1, 0.1, 0.0]), lift_m=0.05)
+    w.reset("crumbled", seed=3)
+    assert _sha(w.vertices()) == first
+
+
 def test_hanging_holds_two_points_and_the_rest_hangs_below() -> None:
     from cml.robot.sim.world import GarmentWorld
 

@@ -143,18 +143,6 @@ class Garment:
     def num_vertices(self) -> int:
         return int(self.vertices.shape[0])
 
-    def vertex_neighbours(self, rings: int = 1) -> list[set[int]]:
-        """For each vertex, the set of vertices within ``rings`` edges (itself included)."""
-        adj: list[set[int]] = [{i} for i in range(self.num_vertices)]
-        for a, b, c in self.triangles.tolist():
-            adj[a].update((b, c))
-            adj[b].update((a, c))
-            adj[c].update((a, b))
-        out = [set(s) for s in adj]
-        for _ in range(rings - 1):
-            out = [set().union(*(adj[j] for j in s)) for s in out]
-        return out
-
 
 def make_garment(
     kind: str, params: GarmentParams | None = None, spacing_m: float = 0.04

@@ -225,7 +225,8 @@ class GarmentWorld:
             state: ``flat``, ``folded_*`` (analytic folds, then ``settle_s`` of physics), ``crumbled`` (picked at
                 a random point, lifted, dropped and settled, twice) or ``hanging`` (held at two points by the two
                 grippers, which stay closed).
-            seed: randomness of ``crumbled`` and of jittered folds.
+            seed: randomness of ``crumbled`` and of jittered folds; the same ``(state, seed)`` gives the same
+                result whatever happened before.
             settle_s: physics time after placing a geometric state; 0 keeps exactly the analytic shape with
                 :data:`~cml.robot.sim.states.LAYER_M` layers, otherwise the folds are made as round as the mesh
                 can bend (diameter ``2 * spacing / pi``) and then settle under gravity.
@@ -237,8 +238,8 @@ class GarmentWorld:
         if state not in INITIAL_STATES:
             raise ValueError(f"unknown state {state!r}; known: {', '.join(INITIAL_STATES)}")
         rng = np.random.default_rng(seed)
+        mujoco.mj_resetData(self.model, self.data)  # no history (warm starts, velocities) leaks into the new episode
         self.release()
-        self.data.time = 0.0
         dt = self.physics.timestep_s
         if state in GEOMETRIC_STATES:
             # A simulated fold is as round as the mesh can bend: diameter = 2 spacing / pi.
