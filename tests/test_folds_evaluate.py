@@ -115,3 +115,8 @@ def test_improved_beats_paper_and_do_nothing_on_the_benchmark() -> None:
     assert rows["do-nothing"]["success"] == 0.0
     assert rows["improved"]["success"] >= 0.5
     assert rows["improved"]["success_ci"][0] > rows["paper"]["success_ci"][1]
+
+
+def test_cli_needs_an_output_folder() -> None:
+    with pytest.raises(SystemExit):
+        main(["--n", "1", "--no-real"])

@@ -389,7 +389,7 @@ def _json_safe(obj: object) -> object:
 def main(argv: Sequence[str] | None = None) -> int:
     """``cml-eval-folds``: print the Markdown table; write ``metrics.json``, ``table.md`` and galleries."""
     parser = argparse.ArgumentParser(prog="cml-eval-folds", description=__doc__.split("\n")[0])
-    parser.add_argument("--out", type=Path, default=Path("outputs/folds"), help="output folder")
+    parser.add_argument("--out", type=Path, required=True, help="output folder (metrics.json, table.md, galleries)")
     parser.add_argument("--n", type=int, default=30, help="scenes per scene type (>= 30 for the reported table)")
     parser.add_argument("--seed", type=int, default=0, help="benchmark seed")
     parser.add_argument("--types", nargs="*", default=None, help=f"scene types (default all: {list(SCENE_TYPES)})")
