@@ -177,6 +177,9 @@ def test_both_detectors_answer_in_both_depth_units_with_a_full_result() -> None:
         assert {"background", "polygon", "heightmap", "pick_place", "total"} <= set(a.timings_ms)
         fig = draw_detection(a, metres, method)
         assert fig.shape == (*scene.depth_mm.shape, 3) and fig.dtype == np.uint8
+        assert np.array_equal(a.figure(metres), fig)
+        px, py = np.round(a.pick).astype(int)
+        assert tuple(fig[py, px]) == (255, 0, 0)  # the pick is drawn as a red dot
 
 
 def test_rgb_must_be_registered_for_hsv() -> None:

@@ -64,6 +64,10 @@ class FoldDetection:
     place_clipped: bool = False
     timings_ms: dict[str, float] = field(default_factory=dict)
 
+    def figure(self, depth_m: np.ndarray | None = None, title: str = "") -> np.ndarray:
+        """The debug figure of :func:`draw_detection`: (H, W, 3) uint8 RGB."""
+        return draw_detection(self, depth_m, title or self.method)
+
 
 def _pt(p: np.ndarray) -> tuple[int, int]:
     return int(round(float(p[0]))), int(round(float(p[1])))
