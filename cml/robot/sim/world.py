@@ -195,6 +195,7 @@ class GarmentWorld:
         """Grasp the top layer at ``pick_xyz``, lift by ``lift_m``, carry, lay down at ``place_xyz``, release.
 
         The command passes :meth:`Workspace.check_pick_place` and the grasp check before the simulator moves.
+        Both grippers open first (a garment held in ``hanging`` falls before the pick).
         The grasped point is laid at ``place_xyz`` (its height clamped to the cloth's rest height on the table).
         The result is in :attr:`last_pick`.
 
