@@ -24,11 +24,10 @@ from albumentations.core.transforms_interface import DualTransform
 
 #: Expected worst-case error (px) of the bilinearly up-sampled remap maps against the closed-form field;
 #: the node spacing of :meth:`GaussianImpulseField.remap_maps` is chosen from it.
-MAP_TOLERANCE_PX = 0.03
+MAP_TOLERANCE_PX = 0.05
 #: Newton stops when ``|p + d(p) - L| < SOLVE_TOLERANCE_PX`` for every landmark.
 SOLVE_TOLERANCE_PX = 1e-4
 _MAX_NEWTON_ITERATIONS = 30
-_PERIMETER_POINTS_PER_EDGE = 4
 
 
 def _positive(name: str, value: float, *, allow_zero: bool = False) -> float:
@@ -327,8 +326,9 @@ class GaussianImpulseField:
         an impulse's peak each, so the first pass sums only impulses within ``8 sigma`` of ``L`` (exact to ~1e-9 px
         while ``|p - L| <= 2 sigma``). Points that have not converged, moved farther than ``2 sigma``, or lie on a
         fold (``det(I + J) <= 0``: the map is not one-to-one there and other solutions exist) are solved again over
-        all impulses from ``p = L - d(L)``; of the converged solutions the one nearest ``L`` is kept. A point that
-        never reaches :data:`SOLVE_TOLERANCE_PX` keeps its lowest-residual iterate and a ``RuntimeWarning`` says
+        all impulses from ``p = L - d(L)``; of the converged solutions the one nearest ``L`` is kept. Should both
+        fail, Newton restarts from the best points of a grid search over every place a solution can be
+        (:meth:`_search`), again keeping the converged solution nearest ``L``. A point that never reaches :data:`SOLVE_TOLERANCE_PX` keeps its lowest-residual iterate and a ``RuntimeWarning`` says
         so; for fields with ``|J| < 1`` (the map is then a bijection), which includes the paper's parameters, this
         does not happen.
 
@@ -359,6 +359,8 @@ class GaussianImpulseField:
             take2 = (ok2 & ~ok1) | (ok2 & ok1 & near2) | (~ok1 & ~ok2 & (res2 < res1))
             p[which] = np.where(take2[:, None], p2, p1)
             res[which] = np.where(take2, res2, res1)
+        for i in np.flatnonzero(res >= SOLVE_TOLERANCE_PX):
+            p[i], res[i] = self._search(lm[i], p[i], res[i])
         converged = res < SOLVE_TOLERANCE_PX
         if not np.all(converged):
             warnings.warn(
@@ -368,6 +370,34 @@ class GaussianImpulseField:
                 stacklevel=3,
             )
         return p, converged
+
+    def _search(self, target: np.ndarray, p: np.ndarray, res: float) -> tuple[np.ndarray, float]:
+        """Last resort for one target (folded, non-invertible field): Newton from the 16 best-separated low-residual
+        points of a ``sigma / 4`` grid covering every possible solution; keep the converged one nearest the target.
+
+        Any solution lies within ``max |d| <= sum_i |a_i| / (2 pi sigma^2)`` of the target (capped at 12 sigma).
+        """
+        reach = min(float(np.abs(self.amplitudes).sum(axis=0).max()) / (2 * math.pi * self.sigma**2), 12 * self.sigma)
+        spacing = self.sigma / 4
+        ticks = np.arange(-reach, reach + spacing, spacing)
+        grid = np.stack(np.meshgrid(ticks, ticks), -1).reshape(-1, 2) + target
+        d = np.concatenate([self.evaluate(chunk)[0] for chunk in np.array_split(grid, max(1, len(grid) // 2000))])
+        misfit = np.hypot(*(grid + d - target).T)
+        starts: list[np.ndarray] = []
+        for j in np.argsort(misfit):
+            if len(starts) == 16:
+                break
+            if all(np.abs(grid[j] - q).max() > 2 * spacing for q in starts):
+                starts.append(grid[j])
+        cand, cand_res, _ = self._newton(
+            np.repeat(target[None], len(starts), 0), np.array(starts), self._all_impulses()
+        )
+        ok = cand_res < SOLVE_TOLERANCE_PX
+        if np.any(ok):
+            best = np.flatnonzero(ok)[np.argmin(np.linalg.norm(cand[ok] - target, axis=1))]
+            return cand[best], float(cand_res[best])
+        best = int(np.argmin(cand_res))
+        return (cand[best], float(cand_res[best])) if cand_res[best] < res else (p, res)
 
     def _newton(
         self, lm: np.ndarray, p: np.ndarray, impulses: tuple[np.ndarray, np.ndarray, np.ndarray]
@@ -477,7 +507,7 @@ def sample_elastic_field(
     return GaussianImpulseField(centres, amplitudes, sigma, (h, w))
 
 
-def perimeter_points(box: np.ndarray, per_edge: int = _PERIMETER_POINTS_PER_EDGE) -> np.ndarray:
+def perimeter_points(box: np.ndarray, per_edge: int = 4) -> np.ndarray:
     """(4 per_edge, 2) points along the outline of the pixel box ``(x1, y1, x2, y2)``, corners included."""
     x1, y1, x2, y2 = (float(v) for v in box[:4])
     t = np.linspace(0.0, 1.0, per_edge, endpoint=False)
@@ -495,8 +525,9 @@ class ElasticWarp(DualTransform):
     and y (every other entry of the two displacement images is 0); convolve both with a Gaussian of width ``sigma``;
     output pixel ``p`` takes input pixel ``p + d(p)`` (``cv2.remap``). The smoothed field is computed in closed form
     (:class:`GaussianImpulseField`), never by a full-image blur; each landmark ``L`` goes to the solution ``p`` of
-    ``p + d(p) = L`` (Newton, sub-pixel), and the bbox to the enclosing box of its outline points (4 per edge,
-    corners included) taken through the same inverse.
+    ``p + d(p) = L`` (Newton, sub-pixel), and the bbox to the enclosing box of its outline taken through the same
+    inverse (corners and points at most ``sigma`` apart along the edges: the warped edge bulges on the scale
+    sigma, so this is within a few tenths of a pixel of the exact enclosing box, and always contains the corners).
 
     **How alpha scales the shift.** The Gaussian is normalised to unit integral (as ``cv2.GaussianBlur`` does), so a
     lone impulse of amplitude ``a`` displaces its centre by ``a / (2 pi sigma^2)`` and its neighbourhood by
@@ -555,17 +586,20 @@ class ElasticWarp(DualTransform):
         keypoints = data.get("keypoints")
         kp_xy = np.zeros((0, 2)) if keypoints is None or len(keypoints) == 0 else np.asarray(keypoints)[:, :2]
         bboxes = data.get("bboxes")
-        outlines = (
-            np.zeros((0, 2))
-            if bboxes is None or len(bboxes) == 0
-            else np.concatenate([perimeter_points(b[:4] * np.array([w, h, w, h])) for b in np.asarray(bboxes, float)])
-        )
-        moved = field.invert(np.concatenate([kp_xy, outlines]))[0]
+        scale = np.array([w, h, w, h], np.float64)
+        outlines = [] if bboxes is None else [self._outline(b[:4] * scale) for b in np.asarray(bboxes, np.float64)]
+        moved = field.invert(np.concatenate([kp_xy, *outlines]))[0]
+        splits = np.cumsum([len(kp_xy)] + [len(o) for o in outlines])
         return {
             "field": field,
             "maps": field.remap_maps(),
-            "solved": (np.array(kp_xy, np.float64), moved[: len(kp_xy)], moved[len(kp_xy) :]),
+            "solved": (np.array(kp_xy, np.float64), np.split(moved, splits)),
         }
+
+    def _outline(self, box_px: np.ndarray) -> np.ndarray:
+        """Outline points of a pixel box, at most ``sigma`` apart (at least 4 per edge)."""
+        longest = float(max(box_px[2] - box_px[0], box_px[3] - box_px[1], 0.0))
+        return perimeter_points(box_px, max(4, int(math.ceil(longest / self.sigma))))
 
     def _remap(self, img: np.ndarray, maps: np.ndarray, interpolation: int) -> np.ndarray:
         value = self.border_value
@@ -582,7 +616,7 @@ class ElasticWarp(DualTransform):
         self,
         keypoints: np.ndarray,
         field: GaussianImpulseField,
-        solved: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+        solved: tuple[np.ndarray, list[np.ndarray]] | None = None,
         **params: Any,
     ) -> np.ndarray:
         out = np.array(keypoints, copy=True)
@@ -590,7 +624,7 @@ class ElasticWarp(DualTransform):
             return out
         xy = np.asarray(keypoints[:, :2], np.float64)
         if solved is not None and solved[0].shape == xy.shape and np.array_equal(solved[0], xy):
-            out[:, :2] = solved[1]
+            out[:, :2] = solved[1][0]
         else:  # keypoints other than those seen when the parameters were drawn (e.g. a replay)
             out[:, :2] = field.invert(xy)[0]
         return out
@@ -600,7 +634,7 @@ class ElasticWarp(DualTransform):
         bboxes: np.ndarray,
         field: GaussianImpulseField,
         shape: tuple[int, ...],
-        solved: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+        solved: tuple[np.ndarray, list[np.ndarray]] | None = None,
         **params: Any,
     ) -> np.ndarray:
         out = np.array(bboxes, copy=True)
@@ -608,13 +642,11 @@ class ElasticWarp(DualTransform):
             return out
         h, w = shape[:2]
         scale = np.array([w, h, w, h], np.float64)
-        per_box = 4 * _PERIMETER_POINTS_PER_EDGE
-        if solved is not None and len(solved[2]) == per_box * len(bboxes):
-            moved = solved[2]
+        if solved is not None and len(solved[1]) == len(bboxes) + 2:
+            moved = solved[1][1:-1]
         else:
-            moved = field.invert(np.concatenate([perimeter_points(b * scale) for b in bboxes[:, :4].astype(float)]))[0]
-        moved = moved.reshape(len(bboxes), per_box, 2)
-        out[:, :4] = np.concatenate([moved.min(axis=1), moved.max(axis=1)], axis=1) / scale
+            moved = [field.invert(self._outline(b * scale))[0] for b in bboxes[:, :4].astype(np.float64)]
+        out[:, :4] = np.stack([np.concatenate([m.min(axis=0), m.max(axis=0)]) for m in moved]) / scale
         return out
 
     def get_transform_init_args_names(self) -> tuple[str, ...]:
