@@ -322,15 +322,17 @@ class GaussianImpulseField:
 
         Newton's method with the analytic Jacobian, started at ``p = L``; where ``I + J`` is near-singular a damped
         fixed-point step ``p <- p - (p + d(p) - L) / 2`` replaces the Newton step, and no step is longer than
-        ``2 sigma``. Impulses farther than ``6 sigma`` from the iterate change the field by less than ``1e-8`` of
-        an impulse's peak each, so the first pass sums only impulses within ``8 sigma`` of ``L`` (exact to ~1e-9 px
-        while ``|p - L| <= 2 sigma``). Points that have not converged, moved farther than ``2 sigma``, or lie on a
-        fold (``det(I + J) <= 0``: the map is not one-to-one there and other solutions exist) are solved again over
-        all impulses from ``p = L - d(L)``; of the converged solutions the one nearest ``L`` is kept. Should both
-        fail, Newton restarts from the best points of a grid search over every place a solution can be
-        (:meth:`_search`), again keeping the converged solution nearest ``L``. A point that never reaches :data:`SOLVE_TOLERANCE_PX` keeps its lowest-residual iterate and a ``RuntimeWarning`` says
-        so; for fields with ``|J| < 1`` (the map is then a bijection), which includes the paper's parameters, this
-        does not happen.
+        ``2 sigma``. Convergence means ``|p + d(p) - L| < SOLVE_TOLERANCE_PX``, evaluated, or certified after a
+        pure Newton step by the Taylor bound of :meth:`_hessian_bound`. With many impulses (N > 3000) on a large
+        image the first pass sums only the impulses within ``8 sigma`` of ``L``: farther ones change the field by
+        less than ``1e-8`` of an impulse peak each while ``|p - L| <= 2 sigma``. Points that have not converged,
+        moved farther than ``2 sigma``, or lie on a fold (``det(I + J) <= 0``: the map is not one-to-one there and
+        other solutions exist) are solved again over all impulses from ``p = L`` and ``p = L - d(L)``; of the
+        converged solutions the one nearest ``L`` is kept. Should both fail, Newton restarts from the best points
+        of a grid search over every place a solution can be (:meth:`_search`), again keeping the converged
+        solution nearest ``L``. A point that still misses the tolerance keeps its lowest-residual iterate and a
+        ``RuntimeWarning`` says so. For fields with ``|J| < 1`` everywhere (the map is then a bijection), which
+        includes the paper's parameters, the first pass converges, typically in two field evaluations.
 
         Args:
             targets: (K, 2) float ``(x, y)`` input-image points (inside or outside the image).
