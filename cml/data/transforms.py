@@ -253,20 +253,23 @@ class GaussianImpulseField:
         return _field_at(p, *self._all_impulses(), self.sigma)
 
     def _all_impulses(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        c = self.centres.astype(np.float64)
-        return c[None, :, 0], c[None, :, 1], self.amplitudes.astype(np.float32)[None]
+        """All impulses in :func:`_field_at`'s scaled float32 form: ``cx, cy`` (1, N), ``amp`` (1, N, 2)."""
+        c = self.centres.T.astype(np.float32) * np.float32(1.0 / (math.sqrt(2.0) * self.sigma))
+        amp = self.amplitudes.astype(np.float32) * np.float32(1.0 / (2.0 * math.pi * self.sigma**2))
+        return c[0:1], c[1:2], amp[None]
 
     def _near(self, points: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Per point, the impulses within ``radius`` (Chebyshev): ``cx, cy`` (K, M), ``amp`` (K, M, 2), zero-padded."""
+        """Per point, the impulses within ``radius`` (Chebyshev) in :func:`_field_at`'s form, (K, M), zero-padded."""
         c = self.centres
         inside = (np.abs(c[None, :, 0] - points[:, 0:1]) <= radius) & (np.abs(c[None, :, 1] - points[:, 1:2]) <= radius)
         counts = inside.sum(axis=1)
         width = max(int(counts.max()), 1)
         rows, cols = np.nonzero(inside)
         slot = np.arange(len(rows)) - np.repeat(np.cumsum(counts) - counts, counts)
-        cx, cy = np.zeros((len(points), width)), np.zeros((len(points), width))
+        sx, sy, samp = self._all_impulses()
+        cx, cy = np.zeros((len(points), width), np.float32), np.zeros((len(points), width), np.float32)
         amp = np.zeros((len(points), width, 2), np.float32)
-        cx[rows, slot], cy[rows, slot], amp[rows, slot] = c[cols, 0], c[cols, 1], self.amplitudes[cols]
+        cx[rows, slot], cy[rows, slot], amp[rows, slot] = sx[0, cols], sy[0, cols], samp[0, cols]
         return cx, cy, amp
 
     def grid_step(self) -> int:
@@ -274,15 +277,15 @@ class GaussianImpulseField:
 
         Linear interpolation with spacing ``s`` errs by at most ``s^2 / 8 max|d''|``. For impulses at uniform random
         positions ``d_xx`` has standard deviation ``sqrt(sum a^2 / (h w) * 3 / (16 pi sigma^6))``; taking 5 standard
-        deviations as the maximum gives ``s``, capped to ``[1, sigma / 2]``.
+        deviations as the maximum gives ``s``, capped to ``[1, sigma]``.
         """
         h, w = self.shape
-        energy = float(np.max(np.sum(self.amplitudes**2, axis=0))) if len(self.amplitudes) else 0.0
+        energy = float(np.einsum("ij,ij->j", self.amplitudes, self.amplitudes).max()) if len(self.amplitudes) else 0.0
         std_dxx = math.sqrt(energy / (h * w) * 3.0 / (16.0 * math.pi * self.sigma**6))
         if std_dxx == 0.0:
-            return max(1, int(self.sigma // 2))
+            return max(1, int(self.sigma))
         step = int(math.sqrt(8.0 * MAP_TOLERANCE_PX / (5.0 * std_dxx)))
-        return int(min(max(step, 1), max(1, self.sigma // 2)))
+        return int(min(max(step, 1), max(1, self.sigma)))
 
     def remap_maps(self, step: int | None = None) -> np.ndarray:
         """(h, w, 2) float32 absolute ``cv2.remap`` map ``p + d(p)`` (channel 0 x, 1 y).
@@ -307,8 +310,11 @@ class GaussianImpulseField:
             tx = _gauss_table(w, nx, s, x0, self.sigma)  # (w, nx)
             ty_t = _gauss_table(h, ny, s, y0, self.sigma, transposed=True)  # (ny, h)
             a = self.amplitudes.astype(np.float32)
-            left = ty_t[:, self.centres[:, 1]]  # (ny, N)
-            nodes = np.concatenate([left * a[:, 0], left * a[:, 1]], axis=0) @ tx[self.centres[:, 0]]  # (2 ny, nx)
+            left = np.empty((2 * ny, len(a)), np.float32)  # [Ty[:, c_y] * a_x; Ty[:, c_y] * a_y]
+            np.take(ty_t, self.centres[:, 1], axis=1, out=left[:ny])
+            np.multiply(left[:ny], a[:, 1], out=left[ny:])
+            left[:ny] *= a[:, 0]
+            nodes = left @ tx[self.centres[:, 0]]  # (2 ny, nx)
             coarse[..., 0] += nodes[:ny]
             coarse[..., 1] += nodes[ny:]
         if s == 1:
@@ -348,7 +354,12 @@ class GaussianImpulseField:
         # Neighbour lists pay off only for many impulses spread over an image much larger than the 16 sigma window.
         local = self._near(lm, radius) if len(self.centres) > 3000 and (2 * radius) ** 2 < 0.25 * h * w else None
         full = self._all_impulses()
-        p, res, det = self._newton(lm, lm.copy(), full if local is None else local)
+        if local is None:
+            p, res, det, ok = self._two_newton_steps(lm, full)
+            if not np.all(ok):
+                p[~ok], res[~ok], det[~ok] = self._newton(lm[~ok], lm[~ok].copy(), full)
+        else:
+            p, res, det = self._newton(lm, lm.copy(), local)
         retry = (res >= SOLVE_TOLERANCE_PX) | (det <= 0) | (np.abs(p - lm).max(axis=1) > 2 * self.sigma)
         if np.any(retry):
             which = np.flatnonzero(retry)
@@ -401,6 +412,27 @@ class GaussianImpulseField:
         best = int(np.argmin(cand_res))
         return (cand[best], float(cand_res[best])) if cand_res[best] < res else (p, res)
 
+    def _two_newton_steps(
+        self, lm: np.ndarray, impulses: tuple[np.ndarray, np.ndarray, np.ndarray]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The common case in two field evaluations: two Newton steps from ``p = L``, certified by the Taylor bound.
+
+        Returns ``(p, residual bound, det(I + J) at the last evaluation, certified (K,) bool)``.
+        """
+        p = lm
+        with np.errstate(divide="ignore", invalid="ignore"):
+            for _ in range(2):
+                d, jac = _field_at(p, *impulses, self.sigma)
+                r = p + d - lm
+                a11, a12, a21, a22 = 1.0 + jac[:, 0, 0], jac[:, 0, 1], jac[:, 1, 0], 1.0 + jac[:, 1, 1]
+                det = a11 * a22 - a12 * a21
+                step = np.stack([a22 * r[:, 0] - a12 * r[:, 1], a11 * r[:, 1] - a21 * r[:, 0]], axis=1) / det[:, None]
+                p = p - step
+            norm2 = np.einsum("ij,ij->i", step, step)
+            res = self._hessian_bound() * norm2
+            ok = (det > 1e-3) & (norm2 < (2.0 * self.sigma) ** 2) & (res < 0.1 * SOLVE_TOLERANCE_PX)
+        return p, res, det, ok
+
     def _newton(
         self, lm: np.ndarray, p: np.ndarray, impulses: tuple[np.ndarray, np.ndarray, np.ndarray]
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -449,8 +481,8 @@ class GaussianImpulseField:
         sigma^4)`` in magnitude (at its centre), so ``B = sqrt(S_x^2 + S_y^2) / (4 pi sigma^4)`` with
         ``S_c = sum_i |a_ic|``.
         """
-        sums = np.abs(self.amplitudes).sum(axis=0)
-        return float(np.hypot(sums[0], sums[1]) / (4.0 * math.pi * self.sigma**4))
+        sx, sy = np.abs(self.amplitudes).sum(axis=0).tolist()
+        return math.hypot(sx, sy) / (4.0 * math.pi * self.sigma**4)
 
 
 def _field_at(
@@ -458,33 +490,35 @@ def _field_at(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Closed-form field and Jacobian at ``p (K, 2)``.
 
-    Impulses come as positions ``cx, cy`` (K or 1, M) float64 and amplitudes ``amp`` (K or 1, M, 2) float32, zero
-    amplitudes padding ragged neighbour lists. Offsets are taken in float64 and rounded to float32 afterwards
-    (exact to ~1e-6 px for the impulses that matter), the sums run in float32 (relative error ~1e-7 of the field).
+    Impulses come as float32 positions scaled by ``1 / (sqrt(2) sigma)``, ``cx, cy`` (K or 1, M), and float32
+    amplitudes times ``1 / (2 pi sigma^2)``, ``amp`` (K or 1, M, 2), zero amplitudes padding ragged neighbour
+    lists (see :meth:`GaussianImpulseField._all_impulses`). So ``G = exp(-(vx^2 + vy^2))`` with ``v`` the scaled
+    offsets. float32 moves each offset by at most ~5e-5 px, which changes the field by ``|J|`` times that.
 
     Returns:
         ``(d (K, 2) float64, jac (K, 2, 2) float64)``.
     """
-    s2 = sigma * sigma
-    ux = (p[:, 0:1] - cx).astype(np.float32)
-    uy = (p[:, 1:2] - cy).astype(np.float32)
-    weights = np.empty((len(p), 3, ux.shape[1]), np.float32)
+    scale = np.float32(1.0 / (math.sqrt(2.0) * sigma))
+    ps = p.astype(np.float32) * scale
+    vx = ps[:, 0:1] - cx
+    vy = ps[:, 1:2] - cy
+    weights = np.empty((len(p), 3, vx.shape[1]), np.float32)
     g = weights[:, 0]
-    np.multiply(ux, ux, out=g)
-    g += uy * uy
-    g *= np.float32(-0.5 / s2)
+    np.multiply(vx, vx, out=g)
+    g += vy * vy
     # Clamp at exp(-60) ~ 1e-26 of the peak: smaller float32 values become denormals, 100x slower in every product.
-    np.maximum(g, np.float32(-60.0), out=g)
+    np.minimum(g, np.float32(60.0), out=g)
+    np.negative(g, out=g)
     np.exp(g, out=g)
-    g *= np.float32(1.0 / (2.0 * math.pi * s2))
-    np.multiply(g, ux, out=weights[:, 1])
-    np.multiply(g, uy, out=weights[:, 2])
+    np.multiply(g, vx, out=weights[:, 1])
+    np.multiply(g, vy, out=weights[:, 2])
     if amp.shape[0] == 1:  # shared impulses: one (3 K, M) @ (M, 2) product
         sums = (weights.reshape(-1, weights.shape[2]) @ amp[0]).reshape(len(p), 3, 2)
     else:
         sums = np.matmul(weights, amp)
-    sums = sums.astype(np.float64)  # (K, 3, 2): [d; sum g u_x a; sum g u_y a]
-    jac = sums[:, 1:, :].transpose(0, 2, 1) * (-1.0 / s2)
+    sums = sums.astype(np.float64)  # (K, 3, 2): [d; sum G v_x a; sum G v_y a]
+    # dG/dx = -2 v_x G d(v_x)/dx = -(sqrt(2) / sigma) v_x G
+    jac = sums[:, 1:, :].transpose(0, 2, 1) * (-math.sqrt(2.0) / sigma)
     return sums[:, 0, :], jac
 
 
