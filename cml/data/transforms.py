@@ -185,13 +185,8 @@ class RandomRotate(DualTransform):
 
 
 @lru_cache(maxsize=64)
-def _gauss_table(
-    n_pixels: int, n_nodes: int, step: int, first_node: float, sigma: float, transposed: bool = False
-) -> np.ndarray:
-    """(n_pixels, n_nodes) float32 ``g(node_k - c)`` for every integer impulse position ``c``, 1-D unit integral.
-
-    With ``transposed`` the C-contiguous (n_nodes, n_pixels) transpose, for fast column gathers.
-    """
+def _gauss_table(n_pixels: int, n_nodes: int, step: int, first_node: float, sigma: float) -> np.ndarray:
+    """(n_pixels, n_nodes) float32 ``g(node_k - c)`` for every integer impulse position ``c``, 1-D unit integral."""
     nodes = first_node + step * np.arange(n_nodes, dtype=np.float64)
     u = nodes[None, :] - np.arange(n_pixels, dtype=np.float64)[:, None]
     table = np.exp(-0.5 * (u / sigma) ** 2) / (math.sqrt(2 * math.pi) * sigma)
@@ -199,7 +194,7 @@ def _gauss_table(
     # slows every later product down 100-fold; dropping them changes the
     # field by less than 1e-18 px.
     table[table < 1e-20] = 0.0
-    table = np.ascontiguousarray((table.T if transposed else table).astype(np.float32))
+    table = table.astype(np.float32)
     table.setflags(write=False)
     return table
 
@@ -308,13 +303,13 @@ class GaussianImpulseField:
         coarse[..., 1] = (y0 + s * np.arange(ny, dtype=np.float32))[:, None]
         if len(self.centres):
             tx = _gauss_table(w, nx, s, x0, self.sigma)  # (w, nx)
-            ty_t = _gauss_table(h, ny, s, y0, self.sigma, transposed=True)  # (ny, h)
+            ty = _gauss_table(h, ny, s, y0, self.sigma)  # (h, ny)
             a = self.amplitudes.astype(np.float32)
-            left = np.empty((2 * ny, len(a)), np.float32)  # [Ty[:, c_y] * a_x; Ty[:, c_y] * a_y]
-            np.take(ty_t, self.centres[:, 1], axis=1, out=left[:ny])
-            np.multiply(left[:ny], a[:, 1], out=left[ny:])
-            left[:ny] *= a[:, 0]
-            nodes = left @ tx[self.centres[:, 0]]  # (2 ny, nx)
+            gy = ty[self.centres[:, 1]]  # (N, ny): row gathers are the fast ones
+            left_t = np.empty((len(a), 2 * ny), np.float32)  # [Ty[c_y] * a_x, Ty[c_y] * a_y]
+            np.multiply(gy, a[:, 0:1], out=left_t[:, :ny])
+            np.multiply(gy, a[:, 1:2], out=left_t[:, ny:])
+            nodes = left_t.T @ tx[self.centres[:, 0]]  # (2 ny, nx); BLAS takes the transpose without a copy
             coarse[..., 0] += nodes[:ny]
             coarse[..., 1] += nodes[ny:]
         if s == 1:
