@@ -113,6 +113,14 @@ def test_remap_maps_follow_the_closed_form(n_samples: int, alpha: float) -> None
     assert np.abs(maps[yy.ravel(), xx.ravel()] - exact).max() < 0.06
 
 
+def test_many_impulses_on_a_large_image_use_neighbour_lists_and_stay_exact() -> None:
+    field = sample_elastic_field((480, 640), 5000, 300.0, 10.0, np.random.default_rng(4))
+    lms = np.random.default_rng(5).uniform(0, [640, 480], (12, 2))
+    got, converged = field.invert(lms)
+    assert converged.all()
+    assert np.abs(got + closed_form(field, got) - lms).max() < 1e-3
+
+
 def test_thousand_warps_track_every_landmark_to_the_true_inverse() -> None:
     """1,000 warps of a 224 x 224 image through the Compose: p + d(p) == L within 0.1 px, checked on the closed
     form and on the actual remap maps; every row comes back in order and none is lost."""

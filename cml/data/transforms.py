@@ -69,9 +69,9 @@ def rotation_matrix(
         angle_deg: rotation angle in degrees.
         centre_xy: rotation centre ``(x, y)`` in pixels.
         shape: input ``(h, w)``.
-        expand: enlarge the canvas to the rotated image's bounding box (nothing is cut); the rotated picture is
-            centred on the new canvas, so with ``expand`` the centre only changes nothing but a translation that the
-            re-centring removes. Without it the canvas keeps ``shape``.
+        expand: enlarge the canvas to the rotated image's bounding box (nothing is cut) and centre the rotated
+            picture on it; a different rotation centre then only adds a translation, which the re-centring removes.
+            Without ``expand`` the canvas keeps ``shape``.
 
     Returns:
         ``(matrix (2, 3) float64, out_shape (h', w'))``; a point maps as ``matrix @ (x, y, 1)``.
@@ -286,11 +286,10 @@ class GaussianImpulseField:
         """(h, w, 2) float32 absolute ``cv2.remap`` map ``p + d(p)`` (channel 0 x, 1 y).
 
         The field is evaluated exactly (closed form, all N impulses) on nodes every ``step`` pixels (default
-        :meth:`grid_step`), using separability: ``D = Ty^T S (a * Tx[c_x])`` where ``Tx``, ``Ty`` are cached 1-D
-        Gaussian tables and ``S`` sums the impulses of each image row (a segment sum). That is ``N x nodes_x`` work
-        plus one ``(ny, rows) @ (rows, 2 nx)`` matrix product. The absolute map at the nodes is then up-sampled
-        bilinearly by ``cv2.resize``, which reproduces the identity part exactly, so the cost is far below a
-        full-image blur.
+        :meth:`grid_step`), using separability: ``D_c = (Ty[c_y] * a_c)^T @ Tx[c_x]`` for ``c`` in x, y, where
+        ``Tx`` (w, nx) and ``Ty`` (h, ny) are cached 1-D Gaussian tables over the integer impulse positions: one
+        ``(2 ny, N) @ (N, nx)`` matrix product. The absolute map at the nodes is then up-sampled bilinearly by
+        ``cv2.resize``, which reproduces the identity part exactly, so the cost is far below a full-image blur.
         """
         h, w = self.shape
         s = self.grid_step() if step is None else int(step)
@@ -566,14 +565,16 @@ class ElasticWarp(DualTransform):
     ``alpha = 100, sigma = 10``. Impulses overlap, so with density ``rho = n_samples / (h w)`` each displacement
     component is close to normal with standard deviation ``(alpha / sigma) sqrt(rho / (12 pi))``, linear in alpha,
     proportional to the square root of nS and to ``1 / sigma``; the largest shift over an image is about 3.5 to 4
-    of those. At 224 x 224 with alpha = 100, sigma = 10: nS = 2000 gives 0.33 px standard deviation (about 1.2 px
-    at most); nS = h w (every pixel, the density of albumentations' ElasticTransform) gives 1.6 px (about 5.6 px
-    at most). The Jacobian stays far below 1 there, so the warp is one-to-one and the inversion is unique.
+    of those. At 224 x 224 with alpha = 100, sigma = 10 (measured over 10 fields): nS = 1000 gives 0.21 px
+    standard deviation, 0.8 px largest shift on average (1.1 px at most), largest ``|dd_x/dx|`` 0.08; nS = h w
+    (every pixel, the density of albumentations' ElasticTransform) gives 1.6 px, 5.4 px (6.5 px at most), 0.48. The
+    Jacobian stays below 1 there, so the warp is one-to-one and the inversion unique.
 
-    **Default nS = 2000.** The paper does not fix nS; 2000 impulses at the network's 224 x 224 input keep the warp
-    gentle and sub-pixel accurate at low cost (raise ``alpha`` for stronger warps: it costs nothing). The cost of
-    the field is ``min(nS, h) x (h / s) x (w / s)`` for node spacing ``s``, so very dense nS at large images costs
-    about as much as a blur.
+    **Default nS = 1000.** The paper does not fix nS. With its alpha and sigma, 1000 impulses at the network's
+    224 x 224 input give a gentle, sub-pixel warp at low cost: the node grid costs ``2 nS (h / s) (w / s)``
+    multiply-adds for node spacing ``s`` (:meth:`GaussianImpulseField.grid_step`, 6 px here) and each landmark
+    ``~nS`` Gaussians per Newton step. For stronger warps raise ``alpha`` (the shift grows linearly; ``s`` shrinks
+    as ``1 / sqrt(alpha)`` to keep the maps accurate) or ``n_samples`` (the shift grows as its square root).
 
     Args:
         n_samples: nS, the number of impulses.
@@ -587,7 +588,7 @@ class ElasticWarp(DualTransform):
 
     def __init__(
         self,
-        n_samples: int = 2000,
+        n_samples: int = 1000,
         alpha: float = 100.0,
         sigma: float = 10.0,
         p: float = 0.5,
