@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from types import MappingProxyType
 
 import cv2
 import numpy as np
@@ -349,3 +350,15 @@ def test_bad_parameters_are_named() -> None:
         RandomRotate(p=1.5)
     with pytest.raises(ValueError, match="elastic"):
         build_augment(None, {"alpah": 3.0})
+
+
+def test_config_mappings_and_per_channel_border_values() -> None:
+    """Hydra passes mappings and list values; a per-channel fill colours the uncovered canvas."""
+    cfg = MappingProxyType({"limit_deg": 45.0, "p": 1.0, "border_value": [10, 20, 30]})
+    aug = build_augment(cfg, None, seed=0)
+    out = aug(image=np.full((100, 100, 3), 255, np.uint8), keypoints=np.zeros((0, 2), np.float32), bboxes=[])
+    corner = out["image"][0, 0]
+    if aug.transforms[0].params["angle_deg"] != 0:
+        assert corner.tolist() == [10, 20, 30]
+    with pytest.raises(ValueError, match="border_value"):
+        RandomRotate(border_value="red")  # type: ignore[arg-type]

@@ -45,6 +45,16 @@ def _probability(value: float) -> float:
     return value
 
 
+def _border_value(name: str, value: Any) -> float | tuple[float, ...]:
+    """A fill value as OpenCV wants it: one number, or one per channel (any sequence, e.g. a Hydra ListConfig)."""
+    try:
+        return float(value) if isinstance(value, (int, float, np.number)) else tuple(float(v) for v in value)
+    except (TypeError, ValueError) as err:
+        raise ValueError(
+            f"cml.data.transforms: {name} must be a number or one number per channel, got {value!r}"
+        ) from err
+
+
 def _first_bbox_px(bboxes: Any, shape: tuple[int, ...]) -> np.ndarray | None:
     """(4,) float64 pixel ``(x1, y1, x2, y2)`` of the first albumentations-normalised bbox, or None."""
     if bboxes is None or len(bboxes) == 0:
@@ -118,7 +128,7 @@ class RandomRotate(DualTransform):
         super().__init__(p=_probability(p))
         self.limit_deg = _positive("limit_deg", limit_deg, allow_zero=True)
         self.expand = bool(expand)
-        self.border_value = border_value
+        self.border_value = _border_value("border_value", border_value)
         self.interpolation = int(interpolation)
 
     @property
@@ -135,10 +145,13 @@ class RandomRotate(DualTransform):
         return {"angle_deg": angle, "matrix": matrix, "out_shape": out_shape}
 
     def _warp(self, img: np.ndarray, matrix: np.ndarray, out_shape: tuple[int, int], flags: int) -> np.ndarray:
-        value = self.border_value
-        border = tuple(float(v) for v in value) if isinstance(value, (tuple, list)) else float(value)
         return cv2.warpAffine(
-            img, matrix, (out_shape[1], out_shape[0]), flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=border
+            img,
+            matrix,
+            (out_shape[1], out_shape[0]),
+            flags=flags,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=self.border_value,
         )
 
     def apply(self, img: np.ndarray, matrix: np.ndarray, out_shape: tuple[int, int], **params: Any) -> np.ndarray:
@@ -603,7 +616,7 @@ class ElasticWarp(DualTransform):
         self.alpha = _positive("alpha", alpha, allow_zero=True)
         self.sigma = _positive("sigma", sigma)
         self.border_mode = int(border_mode)
-        self.border_value = border_value
+        self.border_value = _border_value("border_value", border_value)
         self.interpolation = int(interpolation)
 
     @property
@@ -634,9 +647,7 @@ class ElasticWarp(DualTransform):
         return perimeter_points(box_px, max(4, int(math.ceil(longest / self.sigma))))
 
     def _remap(self, img: np.ndarray, maps: np.ndarray, interpolation: int) -> np.ndarray:
-        value = self.border_value
-        border = tuple(float(v) for v in value) if isinstance(value, (tuple, list)) else float(value)
-        return cv2.remap(img, maps, None, interpolation, borderMode=self.border_mode, borderValue=border)
+        return cv2.remap(img, maps, None, interpolation, borderMode=self.border_mode, borderValue=self.border_value)
 
     def apply(self, img: np.ndarray, maps: np.ndarray, **params: Any) -> np.ndarray:
         return self._remap(img, maps, self.interpolation)
