@@ -105,7 +105,8 @@ class RandomRotate(DualTransform):
 
     The rotation is about the centre of the first bbox when ``bboxes`` are passed (pascal_voc), otherwise about the
     image centre ``((w - 1) / 2, (h - 1) / 2)``. With ``expand`` the canvas grows to hold the whole rotated image
-    (the output shape may differ from the input); then the centre choice only matters through ``expand=False``.
+    (the output shape may differ from the input) and the centre then does not change the output (see
+    :func:`rotation_matrix`); it matters with ``expand=False``, where the canvas keeps its shape.
     Keypoints are transformed in float64 without rounding (their albumentations angle column turns with the image);
     a bbox becomes the enclosing box of its 4 rotated corners.
 
