@@ -322,7 +322,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--count", type=int, default=480, help="synthetic samples to render")
     parser.add_argument("--size", type=int, nargs=2, default=(256, 192), metavar=("W", "H"))
     parser.add_argument("--workers", type=int, default=1, help="cml-synth processes")
-    parser.add_argument("--train-seconds", type=float, default=480.0, help="training wall-time cap")
+    parser.add_argument("--train-seconds", type=float, default=600.0, help="training wall-time cap")
     parser.add_argument("--quick", action="store_true", help="tiny run (tests, notebooks): no paper-network probe")
     parser.add_argument("--override", nargs="*", default=[], help="extra Hydra overrides of the training config")
     args = parser.parse_args(argv)

@@ -9,7 +9,7 @@ train:
   batch_size: 16
   num_workers: 1
   stages: [landmarks, whole]
-  max_epochs: 30
+  max_epochs: 14            # per stage: both stages fit the time cap on a 2-core CPU
   early_stopping_patience: 5
-  max_time_s: 600
+  max_time_s: 600           # safety cap on the whole training
   log_every_steps: 5
