@@ -21,20 +21,17 @@ from omegaconf import DictConfig, OmegaConf
 
 from cml.data.errors import ProblemReport
 from cml.data.schema import Annotation
-from cml.models.network import MODEL_CONFIGS, LandmarkCategoryNet, build_model
+from cml.models.network import MODEL_CONFIGS, LandmarkCategoryNet
 from cml.train import report as R
 from cml.train.builders import make_dataset, read_all, select_split
-from cml.train.checkpoint import load_checkpoint
 from cml.train.evaluate import Forward, make_loader, onnx_forward, predict, torch_forward, write_artifacts
+from cml.train.export import load_checkpoint_model
 from cml.train.train import resolve_device
 
 
 def load_model(path: str | Path, device: torch.device) -> tuple[LandmarkCategoryNet, dict[str, Any]]:
-    """Rebuild the network stored in a cml checkpoint (architecture from its ``model_kwargs``)."""
-    state = load_checkpoint(path, map_location="cpu")
-    kwargs = dict(state["model_kwargs"])
-    model = build_model(**kwargs)
-    model.load_state_dict(state["model"])
+    """Rebuild the network stored in a cml checkpoint (see :func:`cml.train.export.load_checkpoint_model`)."""
+    model, kwargs = load_checkpoint_model(path)
     return model.to(device).eval(), kwargs
 
 
