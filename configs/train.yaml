@@ -24,6 +24,7 @@ train:
   # Paper schedule: the landmark branch first, then the whole network with the landmark branch frozen.
   stages: [landmarks, whole]
   max_epochs: 50          # per stage
+  stage_epochs: null      # optional per-stage override, e.g. {landmarks: 25, whole: 10}
   early_stopping_patience: 5   # epochs without val improvement (per stage); 0 = off
   max_steps: null         # stop after this many optimizer steps in total (tests, smoke runs)
   max_time_s: null        # stop cleanly (with a checkpoint) after this wall time

@@ -152,7 +152,7 @@ def _train(cfg: DictConfig, out_dir: Path, device: torch.device, info: DistInfo)
                 net = nn.SyncBatchNorm.convert_sync_batchnorm(model)
             if info.enabled:
                 net = DistributedDataParallel(net, device_ids=[device.index] if device.type == "cuda" else None)
-            max_epochs = int(cfg.train.max_epochs)
+            max_epochs = int((cfg.train.get("stage_epochs") or {}).get(stage, cfg.train.max_epochs))
             finished, reason = True, ""
             while not state.stage_done and state.epoch < max_epochs:
                 finished, reason = _run_epoch(

@@ -1,15 +1,23 @@
 # @package _global_
 # The main job (make demo): the CPU-size network on synthetic garments, bounded wall time.
+# A CPU demo has minutes, not the paper's 50 epochs over 200k images, so it departs from the paper's recipe where
+# measured to matter (150 s runs of the landmark stage, val NE: lr 2e-4 no augmentation 0.56 -> lr 1e-3 0.32;
+# with the paper's +-180 deg rotation 0.56 (no progress yet); +-30 deg 0.35): lr 1e-3 and rotations within +-30 deg.
 defaults:
   - override /model: small
   - override /data: synthetic
   - override /augment: rotation_elastic
 task_name: demo
+augment:
+  rotation: {limit_deg: 30.0, p: 0.9}
+optim:
+  optimizer:
+    lr: 1.0e-3
 train:
   batch_size: 16
   num_workers: 1
   stages: [landmarks, whole]
-  max_epochs: 14            # per stage: both stages fit the time cap on a 2-core CPU
-  early_stopping_patience: 5
-  max_time_s: 600           # safety cap on the whole training
+  stage_epochs: {landmarks: 24, whole: 10}
+  early_stopping_patience: 8
+  max_time_s: 660           # safety cap on the whole training
   log_every_steps: 5
