@@ -120,6 +120,29 @@ def measure_throughput(cfg: Any, root: Path, paper: bool, batches: int) -> dict[
     return out
 
 
+def _landmarks_of(ds: LandmarkDataset) -> tuple[np.ndarray, np.ndarray]:
+    pairs = [ds.prepare(i)[1:3] for i in range(len(ds))]
+    return np.stack([p[0] for p in pairs]), np.stack([p[1] for p in pairs])
+
+
+def mean_shape_baseline(train_ds: LandmarkDataset, eval_cfgs: dict[str, Any]) -> dict[str, Any]:
+    """NE of predicting, for every image, the mean training position of each landmark (a floor to beat)."""
+    from cml.train.builders import make_dataset, read_all, select_split
+    from cml.train.metrics import normalized_error
+
+    lms, vis = _landmarks_of(train_ds)
+    centre = np.array(train_ds.input_size, np.float32) / 2
+    mean = np.stack([lms[vis[:, k] > 0, k].mean(0) if (vis[:, k] > 0).any() else centre for k in range(8)])
+    out = {}
+    for name, ecfg in eval_cfgs.items():
+        ds = make_dataset(ecfg, select_split(read_all(ecfg.data), ecfg.split), train=False)
+        true, v = _landmarks_of(ds)
+        pred = np.broadcast_to(mean, true.shape).copy()
+        out[name] = normalized_error(pred, true, v, ds.input_size,
+                                     swap_if_better=bool(ecfg.data.get("swap_if_better", False)))  # fmt: skip
+    return out
+
+
 def onnx_parity(model: torch.nn.Module, onnx_path: Path, ds: LandmarkDataset) -> dict[str, float]:
     from cml.robot.perception import OnnxLandmarkDetector
 
@@ -140,6 +163,7 @@ def onnx_parity(model: torch.nn.Module, onnx_path: Path, ds: LandmarkDataset) ->
 
 def run(args: argparse.Namespace) -> Path:
     from cml.train import report as R
+    from cml.train.builders import make_dataset, read_all, select_split
     from cml.train.eval_cli import evaluate, load_model
     from cml.train.export import export_onnx
     from cml.train.train import train
@@ -184,11 +208,15 @@ def run(args: argparse.Namespace) -> Path:
         _log(f"In-Lab samples not found under {shared}: skipped")
     if (shared / "ctu-samples").is_dir():
         sets.append(("ctu", ["data=ctu", f"data.root={shared / 'ctu-samples'}", "split=null"]))
+    eval_cfgs = {}
     for name, ov in sets:
         ecfg = _compose("eval", [f"checkpoint={best}", f"out_dir={out / 'eval' / name}", "name=demo", *ov,
-                                 f"+dataset_name={name}"])  # fmt: skip
+                                 f"+dataset_name={name}", f"model.input_size={cfg.model.input_size}"])  # fmt: skip
         evaluate(ecfg)
         evals[name] = out / "eval" / name
+        eval_cfgs[name] = ecfg
+    train_ds = make_dataset(cfg, select_split(read_all(cfg.data), cfg.data.train_split), train=False)
+    baseline = mean_shape_baseline(train_ds, eval_cfgs)
     timings["evaluation"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -211,7 +239,7 @@ def run(args: argparse.Namespace) -> Path:
     ne_rows = {name: m["ne"]["per_landmark"] + [m["ne"]["average"]] for name, m in metrics.items() if m.get("ne")}
     _plot_ne(ne_rows, out / "ne_per_landmark.png")
     timings["total"] = time.perf_counter() - t_start
-    report = _report(out, cfg, result, thr, parity, metrics, evals, timings, train_samples, history, args)
+    report = _report(out, cfg, result, thr, parity, metrics, evals, timings, train_samples, history, args, baseline)
     (out / "REPORT.md").write_text(report)
     _log(f"wrote {out / 'REPORT.md'}")
     return out / "REPORT.md"
@@ -243,7 +271,7 @@ def _fmt(v: float | None, spec: str = ".4f") -> str:
 def _report(
     out: Path, cfg: Any, result: dict[str, float], thr: dict[str, float], parity: dict[str, float],
     metrics: dict[str, dict[str, Any]], evals: dict[str, Path], timings: dict[str, float], train_samples: int,
-    history: dict[str, Any], args: argparse.Namespace,
+    history: dict[str, Any], args: argparse.Namespace, baseline: dict[str, Any],
 ) -> str:  # fmt: skip
     from cml.train import report as R
 
@@ -285,7 +313,12 @@ def _report(
     rows = {}
     for name, m in metrics.items():
         rows[f"{name} (n={m.get('num_samples')})"] = [*(m["ne"]["per_landmark"]), m["ne"]["average"]]
+        if name in baseline:
+            rows[f"{name}: mean training shape"] = baseline[name]
     lines.append(R.ne_table_markdown(rows, title="Normalized error (lower is better)"))
+    lines.append("")
+    lines.append("Each *mean training shape* row predicts every landmark at its mean position in the training crops: "
+                 "the floor a landmark network has to beat.")  # fmt: skip
     lines.append("")
     lines.append("In-Lab and CTU use the swap-if-better left/right rule of the original evaluation; "
                  "synthetic does not (its labels follow our image-left convention).")  # fmt: skip
