@@ -47,7 +47,9 @@ def test_every_experiment_composes(experiment: str) -> None:
     cfg = compose_cfg([f"experiment={experiment}", "out_dir=/tmp/unused"])
     assert cfg.task_name == experiment
     assert cfg.model._target_ == "cml.models.build_model"
-    assert cfg.optim.optimizer.lr == pytest.approx(2e-4) and cfg.optim.scheduler.gamma == pytest.approx(0.8)
+    # paper defaults; the CPU demo trains faster (lr 1e-3) because it has minutes, not 50 epochs
+    assert cfg.optim.optimizer.lr == pytest.approx(1e-3 if experiment == "demo" else 2e-4)
+    assert cfg.optim.scheduler.step_size == 5 and cfg.optim.scheduler.gamma == pytest.approx(0.8)
     assert list(cfg.train.stages) == ["landmarks", "whole"]
     if experiment.startswith("df_"):
         assert cfg.model.name == "cml_vgg16_orn" and cfg.model.input_size == 224 and cfg.data.format == "deepfashion"
