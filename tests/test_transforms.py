@@ -18,7 +18,6 @@ from cml.data.transforms import (
     perimeter_points,
     rotation_matrix,
     sample_elastic_field,
-    worker_seed,
 )
 
 SIZE = 224
@@ -320,12 +319,6 @@ def test_same_seed_same_output_and_set_random_seed() -> None:
     reseeded.set_random_seed(42)
     for (i1, k1), (i2, k2) in zip(first, run(reseeded), strict=True):
         assert np.array_equal(i1, i2) and np.array_equal(k1, k2)
-
-
-def test_worker_seeds_are_distinct_and_reproducible() -> None:
-    seeds = {worker_seed(5, w, e) for w in range(8) for e in range(4)}
-    assert len(seeds) == 32
-    assert worker_seed(5, 3, 2) == worker_seed(5, 3, 2) != worker_seed(6, 3, 2)
 
 
 def test_masks_follow_the_image() -> None:

@@ -729,8 +729,9 @@ def build_augment(
             or None for no rotation.
         elastic: keyword arguments of :class:`ElasticWarp` (``n_samples``, ``alpha``, ``sigma``, ``p``, ...), or
             None for no warp.
-        seed: seed of every random stream (None: from the OS). Give each DataLoader worker its own, e.g. with
-            :func:`worker_seed`, through ``aug.set_random_seed``.
+        seed: seed of every random stream (None: from the OS). DataLoader workers need streams of their own: use
+            :class:`cml.data.dataset.LandmarkDataset`, which reseeds ``aug.set_random_seed`` per item from
+            ``(seed, epoch, index)``.
     """
     transforms: list[DualTransform] = []
     for name, cls, kwargs in (("rotation", RandomRotate, rotation), ("elastic", ElasticWarp, elastic)):
@@ -746,16 +747,3 @@ def build_augment(
         bbox_params=A.BboxParams(format="pascal_voc", label_fields=[]),
         seed=seed,
     )
-
-
-def worker_seed(base_seed: int, worker_id: int, epoch: int = 0) -> int:
-    """A distinct, reproducible 32-bit seed for DataLoader worker ``worker_id`` in ``epoch``.
-
-    albumentations 2.0.8 copies one random state into every worker; calling
-    ``aug.set_random_seed(worker_seed(seed, worker_id, epoch))`` from ``worker_init_fn`` gives each worker its own
-    stream and makes an epoch reproducible from ``seed``.
-    """
-    if worker_id < 0 or epoch < 0:
-        raise ValueError(f"worker_seed: worker_id and epoch must be >= 0, got {worker_id}, {epoch}")
-    state = np.random.SeedSequence([int(base_seed) & 0xFFFFFFFF, int(worker_id), int(epoch)]).generate_state(1)
-    return int(state[0])
