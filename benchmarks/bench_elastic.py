@@ -31,7 +31,7 @@ import albumentations as A
 import cv2
 import numpy as np
 
-from cml.data.transforms import ElasticWarp, sample_elastic_field
+from cml.data.transforms import ElasticWarp, sample_bilinear, sample_elastic_field
 
 ALPHA, SIGMA, N_SAMPLES = 100.0, 10.0, 1000
 N_LANDMARKS = 8
@@ -42,23 +42,11 @@ ERROR_ROUNDS = 60
 Result = tuple[np.ndarray, np.ndarray, np.ndarray]  # (warped image, landmarks (K, 2), kept (K,) bool)
 
 
-def bilinear(maps: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """Sample an (H, W, 2) map at (K, 2) points (clamped), float64."""
-    h, w = maps.shape[:2]
-    x = np.clip(pts[:, 0], 0, w - 1.000001)
-    y = np.clip(pts[:, 1], 0, h - 1.000001)
-    x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
-    fx, fy = (x - x0)[:, None], (y - y0)[:, None]
-    m = maps.astype(np.float64)
-    top = m[y0, x0] * (1 - fx) + m[y0, x0 + 1] * fx
-    return top * (1 - fy) + (m[y0 + 1, x0] * (1 - fx) + m[y0 + 1, x0 + 1] * fx) * fy
-
-
 def true_inverse_of_maps(maps: np.ndarray, lms: np.ndarray) -> np.ndarray:
     """Solve map(p) = L by fixed-point iteration on the bilinearly sampled maps (contracts: |J| << 1 here)."""
     p = lms.astype(np.float64).copy()
     for _ in range(100):
-        p = p - (bilinear(maps, p) - lms)
+        p = p - (sample_bilinear(maps, p) - lms)
     return p
 
 

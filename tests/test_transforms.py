@@ -17,6 +17,7 @@ from cml.data.transforms import (
     build_augment,
     perimeter_points,
     rotation_matrix,
+    sample_bilinear,
     sample_elastic_field,
 )
 
@@ -28,19 +29,6 @@ def closed_form(field: GaussianImpulseField, pts: np.ndarray) -> np.ndarray:
     u = pts[:, None, :] - field.centres[None, :, :].astype(np.float64)
     g = np.exp(-(u**2).sum(-1) / (2 * field.sigma**2)) / (2 * math.pi * field.sigma**2)
     return g @ field.amplitudes
-
-
-def bilinear(maps: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """Sample an (H, W, 2) map at (K, 2) float points (clamped to the map), as cv2.remap would between pixels."""
-    h, w = maps.shape[:2]
-    x = np.clip(pts[:, 0], 0, w - 1.000001)
-    y = np.clip(pts[:, 1], 0, h - 1.000001)
-    x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
-    fx, fy = (x - x0)[:, None], (y - y0)[:, None]
-    m = maps.astype(np.float64)
-    top = m[y0, x0] * (1 - fx) + m[y0, x0 + 1] * fx
-    bottom = m[y0 + 1, x0] * (1 - fx) + m[y0 + 1, x0 + 1] * fx
-    return top * (1 - fy) + bottom * fy
 
 
 def blob_image(shape: tuple[int, int], centres: np.ndarray, radius: float = 1.5) -> np.ndarray:
@@ -139,7 +127,7 @@ def test_thousand_warps_track_every_landmark_to_the_true_inverse() -> None:
         closed = np.abs(got + closed_form(field, got) - lms).max(axis=1)
         worst_closed = max(worst_closed, float(closed.max()))
         inside = (got >= 0).all(axis=1) & (got[:, 0] <= SIZE - 1) & (got[:, 1] <= SIZE - 1)
-        via_maps = np.abs(bilinear(maps, got[inside]) - lms[inside]).max(axis=1, initial=0.0)
+        via_maps = np.abs(sample_bilinear(maps, got[inside]) - lms[inside]).max(axis=1, initial=0.0)
         worst_maps = max(worst_maps, float(via_maps.max(initial=0.0)))
         # No landmark is lost: one well inside the input image (farther than the largest shift) stays inside.
         shift = float(np.abs(maps - np.stack(np.meshgrid(np.arange(SIZE), np.arange(SIZE)), -1)).max())
@@ -162,7 +150,7 @@ def test_warped_coordinate_image_reads_back_each_landmark() -> None:
         lms = rng.uniform(5, SIZE - 6, (8, 2)).astype(np.float32)
         out = aug(image=image, keypoints=lms, bboxes=[])
         got = np.asarray(out["keypoints"], np.float64)
-        read = bilinear(out["image"][..., :2], got)
+        read = sample_bilinear(out["image"][..., :2], got)
         assert np.abs(read - lms).max() < 0.1
 
 

@@ -747,3 +747,17 @@ def build_augment(
         bbox_params=A.BboxParams(format="pascal_voc", label_fields=[]),
         seed=seed,
     )
+
+
+def sample_bilinear(maps: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Sample an (H, W, C) map at (K, 2) float ``(x, y)`` points (clamped to the map), as ``cv2.remap`` does between
+    pixels; float64 (K, C). Used to check landmarks against the actual remap maps."""
+    h, w = maps.shape[:2]
+    x = np.clip(pts[:, 0], 0, w - 1.000001)
+    y = np.clip(pts[:, 1], 0, h - 1.000001)
+    x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
+    fx, fy = (x - x0)[:, None], (y - y0)[:, None]
+    m = maps.astype(np.float64)
+    top = m[y0, x0] * (1 - fx) + m[y0, x0 + 1] * fx
+    bottom = m[y0 + 1, x0] * (1 - fx) + m[y0 + 1, x0 + 1] * fx
+    return top * (1 - fy) + bottom * fy
