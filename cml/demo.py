@@ -221,9 +221,11 @@ def run(args: argparse.Namespace) -> Path:
 
     t = time.perf_counter()
     model, kwargs = load_model(best, torch.device("cpu"))
-    onnx_path = export_onnx(model, out / "model.onnx", input_size=int(kwargs["input_size"]))
+    onnx_path = export_onnx(model, out / "model.onnx", input_size=int(kwargs["input_size"]),
+                            metadata={"cml.heatmap_sigma": str(float(cfg.data.sigma))})  # fmt: skip
     test_anns = read_dataset(root, format="inlab", split="test")
-    test_ds = LandmarkDataset(test_anns, input_size=(int(kwargs["input_size"]),) * 2, bbox_enlarge=1.1)
+    test_ds = LandmarkDataset(test_anns, input_size=(int(kwargs["input_size"]),) * 2, bbox_enlarge=1.1,
+                              sigma=float(cfg.data.sigma))  # fmt: skip
     parity = onnx_parity(model, onnx_path, test_ds)
     timings["ONNX export + parity"] = time.perf_counter() - t
     _log(f"ONNX parity: {parity}")

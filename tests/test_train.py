@@ -76,6 +76,13 @@ def test_two_step_train_writes_checkpoints_and_tensorboard(tiny_data: Path, tmp_
     acc.Reload()
     assert "val/ne_avg" in acc.Tags()["scalars"] and "val/landmarks" in acc.Tags()["images"]
     assert json.loads((out / "data_report.json").read_text())["bad"] == 0
+    # the exported model carries the training sigma, so the robot-side uncertainty uses the same window
+    from cml.robot.perception import OnnxLandmarkDetector
+    from cml.train.export import main as export_main
+
+    assert export_main(["--checkpoint", str(out / "checkpoints" / "last.pt"), "--out", str(tmp_path / "m.onnx")]) == 0
+    det = OnnxLandmarkDetector(tmp_path / "m.onnx")
+    assert det.input_size == 64 and det.heatmap_sigma == cfg.data.sigma == 3.0 and det.codec.cov_radius == 9
 
 
 def _train_cmd(root: Path, out: Path, *extra: str) -> list[str]:

@@ -104,7 +104,9 @@ class OnnxLandmarkDetector:
         self.input_name = self.session.get_inputs()[0].name
         self.model_name = meta.get("cml.model_name", "")
         size = (self.input_size, self.input_size)
-        self.codec = HeatmapCodec(input_size=size, heatmap_size=size)
+        # The training sigma sets the covariance window (3 sigma), so uncertainties match the evaluation's.
+        self.heatmap_sigma = float(meta.get("cml.heatmap_sigma", 2.0))
+        self.codec = HeatmapCodec(input_size=size, heatmap_size=size, sigma=self.heatmap_sigma)
 
     # -- preprocessing ---------------------------------------------------------------------------------------------
     def preprocess(self, image_rgb: np.ndarray, bbox: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:

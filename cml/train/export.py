@@ -198,6 +198,14 @@ def load_checkpoint_model(path: str | Path) -> tuple[LandmarkCategoryNet, dict[s
     return model.eval(), kwargs
 
 
+def heatmap_sigma_of(path: str | Path) -> float | None:
+    """The Gaussian sigma (heatmap pixels) a checkpoint was trained with (``config.data.sigma``), if recorded."""
+    ckpt = torch.load(str(path), map_location="cpu", weights_only=True)
+    data = (ckpt.get("config") or {}).get("data") if isinstance(ckpt, dict) else None
+    sigma = data.get("sigma") if isinstance(data, dict) else None
+    return float(sigma) if sigma is not None else None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """``cml-export``: write an ONNX model from a checkpoint, or from fresh weights of ``--model``."""
     parser = argparse.ArgumentParser(prog="cml-export", description="Export the landmark + category network to ONNX.")
@@ -219,6 +227,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         except ValueError as err:
             parser.error(str(err))
         extra["cml.weights_source"] = f"checkpoint:{args.checkpoint.name}"
+        sigma = heatmap_sigma_of(args.checkpoint)
+        if sigma is not None:
+            extra["cml.heatmap_sigma"] = str(sigma)
         source = f"weights from {args.checkpoint}"
     else:
         model = build_model(
