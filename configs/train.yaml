@@ -16,7 +16,7 @@ out_dir: ${hydra:runtime.output_dir}
 device: auto            # auto | cpu | cuda | cuda:N
 deterministic: true     # torch.use_deterministic_algorithms; bitwise-reproducible on CPU
 amp: true               # mixed precision (bf16/fp16 autocast) on GPU only; ignored on CPU
-resume: null            # null | auto | path/to/checkpoint.pt
+resume: null            # null | auto (newest loadable checkpoint under out_dir/checkpoints) | path/to/checkpoint.pt
 
 train:
   batch_size: 32
