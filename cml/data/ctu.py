@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from cml.data.errors import DataError, OnError, ProblemReport
+from cml.data.errors import DataError, OnError, ProblemReport, raise_or_record
 from cml.data.inlab import LeftRight
 from cml.data.schema import Annotation, check_annotation, empty_landmarks
 from cml.data.tables import FLIP_INDICES, NO_CATEGORY, ctu_categories
@@ -188,8 +188,5 @@ def read_ctu_folder(
         try:
             out.append(read_ctu(p, left_right=left_right, report=report))
         except DataError as e:
-            if on_error == "raise":
-                raise
-            if report is not None:
-                report.error(e)
+            raise_or_record(e, report, on_error)
     return out

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cml.data.errors import DataError, OnError, ProblemReport
+from cml.data.errors import DataError, OnError, ProblemReport, raise_or_record
 from cml.data.schema import Annotation, check_annotation, empty_landmarks
 from cml.data.tables import CATEGORY_NAMES, DEEPFASHION_LANDMARK_SLOTS
 
@@ -114,10 +114,7 @@ def read_landmark_list(
                 inpic[slot] = flag != 2
             out[f[0]] = (lms, vis, inpic, ctype, f"{path}:{line}")
         except DataError as e:
-            if on_error == "raise":
-                raise
-            if report is not None:
-                report.error(e)
+            raise_or_record(e, report, on_error)
     return out
 
 
@@ -157,7 +154,7 @@ def read_deepfashion(
         for name, (vals, src) in _read_table(anno / "list_category_img.txt", 1, int, report, on_error).items():
             label = int(vals[0])
             if not 1 <= label <= len(CATEGORY_NAMES):
-                _fail(_err(src, f"category label {label} outside 1..50"), report, on_error)
+                raise_or_record(DataError.at(src, f"category label {label} outside 1..50"), report, on_error)
                 continue
             categories[name] = (label - 1, src)
         attr_path = anno / "list_attr_img.txt"
@@ -165,7 +162,7 @@ def read_deepfashion(
             for name, (vals, src) in _read_table(attr_path, NUM_ATTRIBUTES, int, report, on_error).items():
                 arr = np.asarray(vals, np.int8)
                 if not np.isin(arr, (-1, 0, 1)).all():
-                    _fail(_err(src, "attribute labels must be -1, 0 or 1"), report, on_error)
+                    raise_or_record(DataError.at(src, "attribute labels must be -1, 0 or 1"), report, on_error)
                     continue
                 attributes[name] = (arr, src)
 
@@ -176,11 +173,11 @@ def read_deepfashion(
             continue
         try:
             if name not in bboxes:
-                raise _err(src, f"{name} has landmarks but no entry in list_bbox.txt")
+                raise DataError.at(src, f"{name} has landmarks but no entry in list_bbox.txt")
             category = -1
             if not fld:
                 if name not in categories:
-                    raise _err(src, f"{name} has no entry in list_category_img.txt")
+                    raise DataError.at(src, f"{name} has no entry in list_category_img.txt")
                 category = categories[name][0]
             ann = Annotation(
                 image_path=root / name,
@@ -196,7 +193,7 @@ def read_deepfashion(
             )
             out.append(check_annotation(ann, report))
         except DataError as e:
-            _fail(e, report, on_error)
+            raise_or_record(e, report, on_error)
     return out
 
 
@@ -211,7 +208,7 @@ def _read_table(
             conv = _int if kind is int else _float
             out[f[0]] = ([conv(v, path, line) for v in f[1:]], f"{path}:{line}")
         except DataError as e:
-            _fail(e, report, on_error)
+            raise_or_record(e, report, on_error)
     return out
 
 
@@ -221,22 +218,13 @@ def _read_partition(path: Path, report: ProblemReport | None, on_error: OnError)
         return out
     for line, f in iter_list_file(path, "image_name"):
         if len(f) != 2 or f[1] not in ("train", "val", "test"):
-            _fail(DataError(path, f"expected 'image_name train|val|test', got {' '.join(f)!r}", line), report, on_error)
+            err = DataError(path, f"expected 'image_name train|val|test', got {' '.join(f)!r}", line)
+            raise_or_record(err, report, on_error)
             continue
         out[f[0]] = f[1]
     return out
 
 
-def _fail(err: DataError, report: ProblemReport | None, on_error: OnError) -> None:
-    if on_error == "raise":
-        raise err
-    if report is not None:
-        report.error(err)
-
-
-def _err(src: str, problem: str) -> DataError:
-    head, _, tail = src.rpartition(":")
-    return DataError(head, problem, int(tail))
 
 
 def _int(s: str, path: Path, line: int, what: str = "value") -> int:

@@ -30,6 +30,22 @@ class DataError(ValueError):
     def where(self) -> str:
         return f"{self.path}:{self.line}" if self.line is not None else self.path
 
+    @classmethod
+    def at(cls, source: str, problem: str) -> DataError:
+        """An error at a ``file:line`` (or plain ``file``) source string, as records carry it."""
+        head, sep, tail = source.rpartition(":")
+        if sep and tail.isdigit():
+            return cls(head, problem, int(tail))
+        return cls(source, problem)
+
+
+def raise_or_record(err: DataError, report: ProblemReport | None, on_error: OnError) -> None:
+    """The one bad-input policy: ``"raise"`` re-raises ``err``; ``"skip"`` records it in ``report``."""
+    if on_error == "raise":
+        raise err
+    if report is not None:
+        report.error(err)
+
 
 @dataclass
 class Problem:

@@ -21,7 +21,7 @@ from typing import Literal
 
 import numpy as np
 
-from cml.data.errors import DataError, OnError, ProblemReport
+from cml.data.errors import DataError, OnError, ProblemReport, raise_or_record
 from cml.data.schema import Annotation, check_annotation, empty_landmarks
 from cml.data.tables import FLIP_INDICES, LANDMARK_KEYS, NO_CATEGORY, category_index
 
@@ -78,10 +78,7 @@ def read_inlab(
                     continue
                 out.append(check_annotation(out_ann, report))
             except DataError as e:
-                if on_error == "raise":
-                    raise
-                if report is not None:
-                    report.error(e)
+                raise_or_record(e, report, on_error)
     return out
 
 

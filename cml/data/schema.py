@@ -102,27 +102,26 @@ def check_annotation(ann: Annotation, report: ProblemReport | None = None) -> An
             an unknown category, malformed arrays.
     """
     where = ann.source or str(ann.image_path)
-    path, line = _split_source(where)
     if ann.landmarks.shape != (NUM_LANDMARKS, 2):
-        raise DataError(path, f"landmarks must be (8, 2), got {ann.landmarks.shape}", line)
+        raise DataError.at(where, f"landmarks must be (8, 2), got {ann.landmarks.shape}")
     for name in ("visible", "in_picture"):
         if getattr(ann, name).shape != (NUM_LANDMARKS,):
-            raise DataError(path, f"{name} must have 8 entries, got {getattr(ann, name).shape}", line)
+            raise DataError.at(where, f"{name} must have 8 entries, got {getattr(ann, name).shape}")
     if not (ann.category == NO_CATEGORY or 0 <= ann.category < NUM_CATEGORIES):
-        raise DataError(path, f"unknown category index {ann.category} (expected 0..{NUM_CATEGORIES - 1} or -1)", line)
+        raise DataError.at(where, f"unknown category index {ann.category} (expected 0..{NUM_CATEGORIES - 1} or -1)")
     bbox = np.asarray(ann.bbox, np.float32)
     if bbox.shape != (4,) or not np.all(np.isfinite(bbox)):
-        raise DataError(path, f"bbox must be 4 finite numbers, got {bbox.tolist()}", line)
+        raise DataError.at(where, f"bbox must be 4 finite numbers, got {bbox.tolist()}")
     if not (bbox[2] > bbox[0] and bbox[3] > bbox[1]):
-        raise DataError(path, f"empty or negative bbox (x1, y1, x2, y2) = {bbox.tolist()}", line)
+        raise DataError.at(where, f"empty or negative bbox (x1, y1, x2, y2) = {bbox.tolist()}")
     visible = ann.visible.astype(np.uint8)
     in_picture = ann.in_picture.astype(np.uint8)
     if np.any(visible & ~in_picture.astype(bool)):
-        raise DataError(path, "a landmark is marked visible but not in the picture", line)
+        raise DataError.at(where, "a landmark is marked visible but not in the picture")
     lms = ann.landmarks.astype(np.float32).copy()
     if not np.all(np.isfinite(lms[in_picture > 0])):
         bad = [i for i in range(NUM_LANDMARKS) if in_picture[i] and not np.all(np.isfinite(lms[i]))]
-        raise DataError(path, f"non-finite coordinate on in-picture landmark(s) {bad}", line)
+        raise DataError.at(where, f"non-finite coordinate on in-picture landmark(s) {bad}")
     placeholder = (in_picture == 0) & np.any(lms != 0, axis=1)
     if np.any(placeholder):
         lms[placeholder] = 0.0
@@ -139,14 +138,13 @@ def repair_and_check(sample: Sample, report: ProblemReport | None = None) -> Sam
             that does not overlap the image.
     """
     where = sample.source
-    path, line = _split_source(where)
     h, w = sample.image.shape[:2]
     bbox = sample.bbox.copy()
     lo = np.array([0, 0, 0, 0], np.float32)
     hi = np.array([w, h, w, h], np.float32)
     outside = np.maximum(lo - bbox, 0) + np.maximum(bbox - hi, 0)
     if np.any(outside > EDGE_TOLERANCE_PX):
-        raise DataError(path, f"bbox {bbox.tolist()} lies outside the {w}x{h} image", line)
+        raise DataError.at(where, f"bbox {bbox.tolist()} lies outside the {w}x{h} image")
     if np.any(outside > 0):
         bbox = np.clip(bbox, lo, hi)
         if report is not None:
@@ -158,7 +156,7 @@ def repair_and_check(sample: Sample, report: ProblemReport | None = None) -> Sam
     far = inpic & np.any(over > EDGE_TOLERANCE_PX, axis=1)
     if np.any(far):
         idx = np.flatnonzero(far).tolist()
-        raise DataError(path, f"landmark(s) {idx} at {lms[far].tolist()} outside the {w}x{h} image", line)
+        raise DataError.at(where, f"landmark(s) {idx} at {lms[far].tolist()} outside the {w}x{h} image")
     near = inpic & np.any(over > 0, axis=1)
     if np.any(near):
         lms[near] = np.clip(lms[near], 0, lim)
@@ -190,10 +188,3 @@ def load_sample(ann: Annotation, report: ProblemReport | None = None, *, with_de
         meta=dict(ann.meta),
     )
     return repair_and_check(sample, report)
-
-
-def _split_source(where: str) -> tuple[str, int | None]:
-    head, sep, tail = where.rpartition(":")
-    if sep and tail.isdigit():
-        return head, int(tail)
-    return where, None
