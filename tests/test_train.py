@@ -67,7 +67,7 @@ def test_two_step_train_writes_checkpoints_and_tensorboard(tiny_data: Path, tmp_
     # epoch 0 finished (2 steps of 4 = 8 train samples) and was validated
     assert 0 < result["val_ne"] < 2
     state = ckpt.load_checkpoint(out / "checkpoints" / "last.pt")
-    assert state["global_step"] == 2 and state["model_kwargs"]["name"] == "small"
+    assert state["global_step"] == 2 and state["config"]["model"]["name"] == "small"
     events = list((out / "tb").glob("events.out.tfevents.*"))
     assert events and events[0].stat().st_size > 0
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator

@@ -69,10 +69,3 @@ def build_model(cfg: DictConfig) -> LandmarkCategoryNet:
     if not isinstance(model, LandmarkCategoryNet):
         raise TypeError(f"model config built a {type(model).__name__}, expected LandmarkCategoryNet")
     return model
-
-
-def model_kwargs(cfg: DictConfig) -> dict[str, Any]:
-    """The model config as plain keyword arguments (stored in checkpoints and ONNX metadata)."""
-    out: dict[str, Any] = OmegaConf.to_container(cfg.model, resolve=True)  # type: ignore[assignment]
-    out.pop("_target_", None)
-    return out

@@ -37,7 +37,7 @@ from cml.data.tables import LANDMARK_SHORT, NO_CATEGORY
 from cml.models.losses import LandmarkCategoryLoss
 from cml.models.network import LandmarkCategoryNet
 from cml.train import checkpoint as ckpt
-from cml.train.builders import build_model, make_dataset, model_kwargs, read_all, select_split
+from cml.train.builders import build_model, make_dataset, read_all, select_split
 from cml.train.distributed import DistInfo, all_reduce_sum, broadcast_flag, cleanup_distributed, init_distributed
 from cml.train.evaluate import Predictions, denormalize, make_loader, predict, score, torch_forward
 from cml.train.sampler import EpochSampler
@@ -264,7 +264,6 @@ def _checkpoint_blob(
         "scheduler": scheduler.state_dict(),
         "state": state.as_dict(),
         "rng": rng,
-        "model_kwargs": model_kwargs(cfg),
         "config": OmegaConf.to_container(cfg, resolve=True),
         "global_step": state.global_step,
     }
