@@ -127,8 +127,8 @@ def _landmarks_of(ds: LandmarkDataset) -> tuple[np.ndarray, np.ndarray]:
 
 def mean_shape_baseline(train_ds: LandmarkDataset, eval_cfgs: dict[str, Any]) -> dict[str, Any]:
     """NE of predicting, for every image, the mean training position of each landmark (a floor to beat)."""
+    from cml.metrics import normalized_error
     from cml.train.builders import make_dataset, read_all, select_split
-    from cml.train.metrics import normalized_error
 
     lms, vis = _landmarks_of(train_ds)
     centre = np.array(train_ds.input_size, np.float32) / 2

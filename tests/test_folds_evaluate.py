@@ -1,4 +1,4 @@
-"""Fold evaluation: intervals, metrics, the cml-eval-folds CLI, and robustness on the real captures."""
+"""Fold evaluation: the scores, the summary, the cml-eval-folds CLI, and robustness on the real captures."""
 
 from __future__ import annotations
 
@@ -10,33 +10,15 @@ import pytest
 
 from cml.classic.folds import generate_scene
 from cml.classic.folds.evaluate import (
-    bootstrap_median_interval,
     main,
-    markdown_table,
     run_benchmark,
     run_real,
     score_detection,
     summarise,
+    summary_table,
     undirected_angle_deg,
-    wilson_interval,
 )
 from cml.paths import shared_data_root
-
-
-def test_wilson_interval_matches_the_closed_form() -> None:
-    lo, hi = wilson_interval(5, 10)
-    assert lo == pytest.approx(0.2366, abs=1e-4) and hi == pytest.approx(0.7634, abs=1e-4)
-    lo0, hi0 = wilson_interval(0, 30)
-    assert lo0 == 0.0 and hi0 == pytest.approx(0.1135, abs=1e-4)
-    assert all(np.isnan(wilson_interval(0, 0)))
-
-
-def test_bootstrap_interval_brackets_the_median_and_is_seeded() -> None:
-    v = np.random.default_rng(0).normal(10.0, 2.0, 200)
-    lo, hi = bootstrap_median_interval(v)
-    assert lo < np.median(v) < hi and hi - lo < 1.5
-    assert bootstrap_median_interval(v) == (lo, hi)
-    assert bootstrap_median_interval(np.array([np.nan, 3.0, 3.0]))[0] == 3.0
 
 
 def test_do_nothing_scores_the_folded_silhouette() -> None:
@@ -68,7 +50,7 @@ def test_summary_rows_and_table() -> None:
     assert {(r["scene_type"], r["method"]) for r in rows} == {
         ("towel_single", "improved"), ("towel_single", "do-nothing"), ("all", "improved"), ("all", "do-nothing")
     }
-    table = markdown_table(rows)
+    table = summary_table(rows)
     assert table.splitlines()[0].startswith("| scene_type | method | n |") and "| do-nothing | 2 | — | — |" in table
     improved = next(r for r in rows if r["method"] == "improved" and r["scene_type"] == "all")
     ok = sum(float(r["angle_deg"]) <= 20.0 for r in records if r["method"] == "improved")

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from cml.classic.folds import SCENE_TYPES, RenderConfig, generate_scene
-from cml.classic.folds.evaluate import iou, score_detection, simulate_unfold
+from cml.classic.folds.evaluate import score_detection, simulate_unfold
+from cml.metrics import iou
 
 
 def test_same_seed_same_scene_and_seeds_differ() -> None:

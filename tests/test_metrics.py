@@ -9,16 +9,19 @@ import numpy as np
 import pytest
 
 from cml.data.tables import CATEGORY_NAMES, category_index
-from cml.train.metrics import (
+from cml.metrics import (
     attribute_recall_at_k,
+    bootstrap_median_interval,
     confusion_matrix,
     cross_dataset_topk,
     ctu_allowed_categories,
     ctu_target_sets,
+    iou,
     mask_logits_to_targets,
     mean_over_landmarks,
     normalized_error,
     topk_accuracy,
+    wilson_interval,
 )
 
 NAN = float("nan")
@@ -275,3 +278,29 @@ def test_confusion_matrix_rows_true_columns_pred() -> None:
     assert cm.tolist() == [[1, 0, 0], [0, 1, 0], [0, 1, 1]]  # the last sample has no category and is skipped
     with pytest.raises(ValueError, match="pred"):
         confusion_matrix(np.array([3]), np.array([0]), 3)
+
+
+def test_wilson_interval_matches_the_closed_form() -> None:
+    lo, hi = wilson_interval(5, 10)
+    assert lo == pytest.approx(0.2366, abs=1e-4) and hi == pytest.approx(0.7634, abs=1e-4)
+    lo0, hi0 = wilson_interval(0, 30)
+    assert lo0 == 0.0 and hi0 == pytest.approx(0.1135, abs=1e-4)
+    assert all(np.isnan(wilson_interval(0, 0)))
+
+
+def test_bootstrap_interval_brackets_the_median_and_is_seeded() -> None:
+    v = np.random.default_rng(0).normal(10.0, 2.0, 200)
+    lo, hi = bootstrap_median_interval(v)
+    assert lo < np.median(v) < hi and hi - lo < 1.5
+    assert bootstrap_median_interval(v) == (lo, hi)
+    assert bootstrap_median_interval(np.array([np.nan, 3.0, 3.0]))[0] == 3.0
+
+
+def test_iou_of_masks() -> None:
+    a = np.zeros((4, 5), bool)
+    b = np.zeros((4, 5), bool)
+    a[0, :4] = True  # 4 pixels
+    b[0, 2:] = True  # 3 pixels, 2 shared: IoU 2 / 5
+    assert iou(frozen(a), frozen(b)) == pytest.approx(0.4)
+    assert iou(a, a) == 1.0 and iou(a, ~a) == 0.0
+    assert iou(np.zeros((3, 3), bool), np.zeros((3, 3), bool)) == 1.0  # both empty: nothing to disagree on

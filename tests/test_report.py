@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from cml.train.metrics import NEResult, cross_dataset_topk, normalized_error
+from cml.metrics import NEResult, cross_dataset_topk, normalized_error
 from cml.train.report import (
     GALLERY_TITLE_H,
     LANDMARK_COLORS_RGB,

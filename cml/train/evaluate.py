@@ -12,11 +12,11 @@ import torch
 from torch import nn
 from torch.utils.data import DataLoader
 
+from cml import metrics as M
 from cml.data.codec import HeatmapCodec
 from cml.data.dataset import LandmarkDataset, collate_skip, item_image, record_skipped
 from cml.data.errors import ProblemReport
 from cml.data.tables import CATEGORY_NAMES, FLIP_INDICES, IMAGE_MEAN, IMAGE_STD, NO_CATEGORY
-from cml.train import metrics as M
 from cml.train import report as R
 
 Forward = Callable[[torch.Tensor], dict[str, np.ndarray]]

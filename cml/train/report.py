@@ -9,7 +9,7 @@
       "split": "test",                     # optional str
       "model": "runs/x/best.pt",           # optional str: checkpoint or ONNX file evaluated
       "num_samples": 120,                  # optional int: samples evaluated
-      "ne": {                              # optional: normalized error (cml.train.metrics.normalized_error)
+      "ne": {                              # optional: normalized error (cml.metrics.normalized_error)
         "per_landmark": [0.031, ...],      #   8 numbers or null (never visible), tables.LANDMARK_SHORT order
         "average": 0.042,                  #   number or null: mean over the landmarks that have a value
         "counts": [118, ...],              #   optional, 8 ints: samples in which each landmark is visible
@@ -48,7 +48,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from cml.data.tables import LANDMARK_SHORT, NUM_LANDMARKS
-from cml.train.metrics import CrossTopkResult, NEResult, mean_over_landmarks
+from cml.markdown import MISSING, format_number, markdown_table
+from cml.metrics import CrossTopkResult, NEResult, mean_over_landmarks
 
 __all__ = [
     "GALLERY_TITLE_H",
@@ -72,7 +73,6 @@ METRICS_FILE = "metrics.json"
 _TOP_LEVEL_KEYS = frozenset(
     {"schema", "dataset", "split", "model", "num_samples", "ne", "topk", "cross_topk", "attribute_recall", "extra"}
 )
-MISSING = "–"  # en dash, the papers' empty cell
 
 #: One RGB colour per landmark slot (LANDMARK_NAMES order), used by every overlay.
 LANDMARK_COLORS_RGB: tuple[tuple[int, int, int], ...] = (
@@ -97,25 +97,6 @@ NERow = NEResult | Sequence[float | None]
 # ----------------------------------------------------------------------------------------------------- tables
 
 
-def _fmt(value: float | None, spec: str) -> str:
-    if value is None or not math.isfinite(value):
-        return MISSING
-    return format(value, spec)
-
-
-def _escape(cell: str) -> str:
-    return cell.replace("|", "\\|").replace("\n", " ")
-
-
-def _markdown_table(header: Sequence[str], body: Sequence[Sequence[str]], title: str | None) -> str:
-    """Header and rows of cells -> a Markdown table, first column left-aligned, the others right-aligned."""
-    lines = [f"### {title}", ""] if title else []
-    lines.append("| " + " | ".join(_escape(h) for h in header) + " |")
-    lines.append("|" + "|".join([":---"] + ["---:"] * (len(header) - 1)) + "|")
-    lines += ["| " + " | ".join(_escape(c) for c in row) + " |" for row in body]
-    return "\n".join(lines) + "\n"
-
-
 def _ne_values(name: str, row: NERow) -> list[float]:
     """A table row -> 9 floats (8 landmarks + Avg.), NaN for missing values."""
     if isinstance(row, NEResult):
@@ -137,8 +118,8 @@ def ne_table_markdown(
     a NaN or ``None`` prints as "–".
 
     Args:
-        rows: name -> :class:`~cml.train.metrics.NEResult`, or 8 per-landmark values (Avg. is then their mean
-            over the non-NaN entries, the rule of :func:`~cml.train.metrics.mean_over_landmarks`), or 9 values
+        rows: name -> :class:`~cml.metrics.NEResult`, or 8 per-landmark values (Avg. is then their mean
+            over the non-NaN entries, the rule of :func:`~cml.metrics.mean_over_landmarks`), or 9 values
             whose last is the Avg. to print (e.g. numbers copied from a paper).
         title: optional ``### title`` line above the table.
         label: header of the first column.
@@ -151,13 +132,13 @@ def ne_table_markdown(
     best = [min((v[j] for v in values.values() if math.isfinite(v[j])), default=math.nan) for j in range(9)]
     body = []
     for name, vals in values.items():
-        cells = [_fmt(v, ".4f") for v in vals]
+        cells = [format_number(v, ".4f") for v in vals]
         if bold_best:
             cells = [
                 f"**{c}**" if math.isfinite(v) and v == b else c for c, v, b in zip(cells, vals, best, strict=True)
             ]
         body.append([name, *cells])
-    return _markdown_table([label, *LANDMARK_SHORT, "Avg."], body, title)
+    return markdown_table([label, *LANDMARK_SHORT, "Avg."], body, title)
 
 
 def _k_lookup(acc: Mapping[Any, float | None], k: int) -> float | None:
@@ -177,7 +158,7 @@ def accuracy_table_markdown(
 
     Args:
         rows: name -> ``{k: fraction in [0, 1]}`` (int or string keys, as returned by
-            :func:`~cml.train.metrics.topk_accuracy` or read from ``metrics.json``); a missing k prints "–".
+            :func:`~cml.metrics.topk_accuracy` or read from ``metrics.json``); a missing k prints "–".
         ks: the columns.
         title: optional ``### title`` line above the table.
         label: header of the first column.
@@ -187,9 +168,9 @@ def accuracy_table_markdown(
         cells = []
         for k in ks:
             v = _k_lookup(acc, k)
-            cells.append(_fmt(None if v is None else 100.0 * v, ".2f"))
+            cells.append(format_number(None if v is None else 100.0 * v, ".2f"))
         body.append([name, *cells])
-    return _markdown_table([label, *(f"Top-{k} (%)" for k in ks)], body, title)
+    return markdown_table([label, *(f"Top-{k} (%)" for k in ks)], body, title)
 
 
 # ----------------------------------------------------------------------------------------------- metrics.json
@@ -302,7 +283,7 @@ def validate_metrics(metrics: Mapping[str, Any], where: str = "metrics") -> None
 
 
 def ne_section(result: NEResult, *, swap_if_better: bool | None = None) -> dict[str, Any]:
-    """The ``"ne"`` object of ``metrics.json`` for one :class:`~cml.train.metrics.NEResult`."""
+    """The ``"ne"`` object of ``metrics.json`` for one :class:`~cml.metrics.NEResult`."""
     section: dict[str, Any] = {
         "per_landmark": [_jsonable(float(v), "ne") for v in result.per_landmark],
         "average": _jsonable(float(result.average), "ne"),
@@ -362,7 +343,7 @@ def write_metrics_json(path: str | Path, metrics: Mapping[str, Any]) -> Path:
     """Write ``metrics`` to ``path`` atomically (temporary file, then rename) after checking the schema.
 
     numpy scalars and arrays become Python numbers and lists, NaN and infinities become ``null``, integer keys
-    become strings, :class:`~cml.train.metrics.NEResult` and :class:`~cml.train.metrics.CrossTopkResult`
+    become strings, :class:`~cml.metrics.NEResult` and :class:`~cml.metrics.CrossTopkResult`
     values become their schema objects.
 
     Returns:
@@ -469,18 +450,19 @@ def compare_runs(run_dirs: Sequence[str | Path], *, names: Sequence[str] | None 
         for label, r in zip(labels, runs, strict=True):
             cross = r.get("cross_topk")
             acc = cross["accuracy"] if cross else {}
-            cells = [_fmt(None if (v := _k_lookup(acc, k)) is None else 100.0 * v, ".2f") for k in ks]
+            cells = [format_number(None if (v := _k_lookup(acc, k)) is None else 100.0 * v, ".2f") for k in ks]
             counts = [str(cross["num_evaluated"]), str(cross["num_excluded"])] if cross else [MISSING, MISSING]
             body.append([label, *cells, *counts])
         header = ["Method", *(f"Top-{k} (%)" for k in ks), "Evaluated", "Excluded"]
-        sections.append(_markdown_table(header, body, f"Cross-dataset category accuracy — {on}"))
+        sections.append(markdown_table(header, body, f"Cross-dataset category accuracy — {on}"))
     if any("attribute_recall" in r for r in runs):
         ks = ks_of("attribute_recall")
         body = []
         for label, r in zip(labels, runs, strict=True):
             rec = r.get("attribute_recall", {})
-            body.append([label, *(_fmt(None if (v := _k_lookup(rec, k)) is None else 100.0 * v, ".2f") for k in ks)])
-        sections.append(_markdown_table(["Method", *(f"R@{k} (%)" for k in ks)], body, f"Attribute recall — {on}"))
+            cells = [format_number(None if (v := _k_lookup(rec, k)) is None else 100.0 * v, ".2f") for k in ks]
+            body.append([label, *cells])
+        sections.append(markdown_table(["Method", *(f"R@{k} (%)" for k in ks)], body, f"Attribute recall — {on}"))
     return "\n".join(sections)
 
 
@@ -509,7 +491,7 @@ def plot_confusion_matrix(
     row (recall per true class) and, up to 30 classes, annotated with their count.
 
     Args:
-        cm: (C, C) non-negative integer counts, e.g. :func:`~cml.train.metrics.confusion_matrix`.
+        cm: (C, C) non-negative integer counts, e.g. :func:`~cml.metrics.confusion_matrix`.
         class_names: C names.
         path: the PNG to write.
         figsize: inches ``(w, h)``; default grows with the number of kept classes.

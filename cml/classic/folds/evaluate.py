@@ -44,6 +44,8 @@ from cml.classic.folds.improved import detect_folds_improved
 from cml.classic.folds.pipeline import detect_folds_paper
 from cml.classic.folds.result import FoldDetection, draw_detection
 from cml.classic.folds.scenes import SCENE_TYPES, FoldScene, generate_scene, reflect_raster
+from cml.markdown import format_interval, markdown_table
+from cml.metrics import bootstrap_median_interval, iou, wilson_interval
 
 SUCCESS_IOU = 0.9
 #: An unfold direction within this angle of the truth counts as right in the ``direction_ok`` column (degrees).
@@ -51,39 +53,7 @@ DIRECTION_OK_DEG = 20.0
 METHODS: tuple[str, ...] = ("paper", "improved", "do-nothing", "paper+oracle", "improved+oracle")
 
 
-# ----------------------------------------------------------------------------------------------- statistics
-def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
-    """Wilson score interval of a proportion: ``(low, high)`` in [0, 1] (``(nan, nan)`` for ``n == 0``)."""
-    if n == 0:
-        return math.nan, math.nan
-    p = successes / n
-    denom = 1.0 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return max(0.0, centre - half), min(1.0, centre + half)
-
-
-def bootstrap_median_interval(
-    values: np.ndarray, resamples: int = 2000, level: float = 0.95, seed: int = 0
-) -> tuple[float, float]:
-    """Percentile-bootstrap interval of the median of ``values (N,)`` (NaNs dropped; ``(nan, nan)`` if empty)."""
-    v = np.asarray(values, np.float64)
-    v = v[np.isfinite(v)]
-    if len(v) == 0:
-        return math.nan, math.nan
-    rng = np.random.default_rng(seed)
-    medians = np.median(v[rng.integers(0, len(v), size=(resamples, len(v)))], axis=1)
-    alpha = (1.0 - level) / 2
-    return float(np.quantile(medians, alpha)), float(np.quantile(medians, 1 - alpha))
-
-
 # ------------------------------------------------------------------------------------------------- metrics
-def iou(a: np.ndarray, b: np.ndarray) -> float:
-    """Intersection over union of two boolean masks of one shape (1.0 when both are empty)."""
-    union = int(np.count_nonzero(a | b))
-    return 1.0 if union == 0 else int(np.count_nonzero(a & b)) / union
-
-
 def _on(mask: np.ndarray, p: np.ndarray) -> bool:
     x, y = int(round(float(p[0]))), int(round(float(p[1])))
     return 0 <= y < mask.shape[0] and 0 <= x < mask.shape[1] and bool(mask[y, x])
@@ -209,31 +179,27 @@ def summarise(records: Sequence[dict[str, Any]], key: str = "scene_type") -> lis
     return sorted(rows, key=lambda r: (str(r[key]) == "all", str(r[key]), order.get(str(r["method"]), 99)))
 
 
-def _fmt(value: Any, ci: Any, scale: float = 1.0, digits: int = 0) -> str:
-    v = float(value)
-    if not math.isfinite(v):
-        return "—"
-    lo, hi = ci
-    return f"{v * scale:.{digits}f} [{lo * scale:.{digits}f}, {hi * scale:.{digits}f}]"
+#: The empty cell of the folds tables (an em dash, as they have always printed).
+_NONE = "—"
 
 
-def markdown_table(rows: Sequence[dict[str, Any]], key: str = "scene_type") -> str:
-    """The summary as a Markdown table (medians / percentages with 95 % intervals in brackets)."""
-    lines = [
-        f"| {key} | method | n | angle error ° (median) | direction ≤ {DIRECTION_OK_DEG:.0f}° % | pick on flap % | "
-        f"place error mm (median) | success % (IoU ≥ {SUCCESS_IOU}) | IoU after unfold (median) |",
-        "|---|---|---:|---|---|---|---|---|---|",
+def _cell(value: Any, ci: Any, scale: float = 1.0, digits: int = 0) -> str:
+    return format_interval(float(value), ci, scale, digits, missing=_NONE)
+
+
+def summary_table(rows: Sequence[dict[str, Any]], key: str = "scene_type") -> str:
+    """The summary as a Markdown table (medians / percentages with 95 % intervals in brackets), ending with a
+    newline."""
+    header = [key, "method", "n", "angle error ° (median)", f"direction ≤ {DIRECTION_OK_DEG:.0f}° %", "pick on flap %",
+              "place error mm (median)", f"success % (IoU ≥ {SUCCESS_IOU})", "IoU after unfold (median)"]  # fmt: skip
+    body = [
+        [str(r[key]), str(r["method"]), str(r["n"]), _cell(r["angle_deg"], r["angle_deg_ci"], 1.0, 1),
+         _cell(r["direction_ok"], r["direction_ok_ci"], 100), _cell(r["pick_on_flap"], r["pick_on_flap_ci"], 100),
+         _cell(r["place_error_mm"], r["place_error_mm_ci"], 1.0, 1), _cell(r["success"], r["success_ci"], 100),
+         _cell(r["iou"], r["iou_ci"], 1.0, 2)]  # fmt: skip
+        for r in rows
     ]
-    for r in rows:
-        lines.append(
-            f"| {r[key]} | {r['method']} | {r['n']} | {_fmt(r['angle_deg'], r['angle_deg_ci'], 1.0, 1)} | "
-            f"{_fmt(r['direction_ok'], r['direction_ok_ci'], 100)} | "
-            f"{_fmt(r['pick_on_flap'], r['pick_on_flap_ci'], 100)} | "
-            f"{_fmt(r['place_error_mm'], r['place_error_mm_ci'], 1.0, 1)} | "
-            f"{_fmt(r['success'], r['success_ci'], 100)} | "
-            f"{_fmt(r['iou'], r['iou_ci'], 1.0, 2)} |"
-        )
-    return "\n".join(lines)
+    return markdown_table(header, body, align=["none", "none", "right"] + ["none"] * 6)
 
 
 # --------------------------------------------------------------------------------------------- real captures
@@ -406,8 +372,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     records = run_benchmark(args.n, args.seed, args.types, args.methods)
     by_type = summarise(records, "scene_type")
     by_thickness = summarise(records, "thickness_mm")
-    table = markdown_table(by_type, "scene_type") + "\n\n" + markdown_table(by_thickness, "thickness_mm")
-    print(table)
+    table = summary_table(by_type, "scene_type") + "\n" + summary_table(by_thickness, "thickness_mm")
+    print(table, end="")
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     result: dict[str, Any] = {"n_per_type": args.n, "seed": args.seed, "success_iou": SUCCESS_IOU,
@@ -431,7 +397,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         else:
             print(f"\nreal captures skipped: {root} not found", file=sys.stderr)
     (out / "metrics.json").write_text(json.dumps(_json_safe(result), indent=1))
-    (out / "table.md").write_text(table + "\n")
+    (out / "table.md").write_text(table)
     print(f"\nwrote {out / 'metrics.json'} and {out / 'table.md'} ({time.perf_counter() - t0:.0f} s)")
     return 0
 

@@ -1,4 +1,7 @@
-"""Evaluation metrics: landmark normalized error, category top-k, attribute recall@k, cross-dataset top-k.
+"""Evaluation metrics shared by training, the classic baselines and the robot evaluations.
+
+Landmark normalized error, category top-k, attribute recall@k, cross-dataset top-k, the confusion matrix; mask
+IoU; Wilson intervals of proportions and percentile-bootstrap intervals of medians.
 
 Every function here is pure numpy: it takes the masks in its signature, returns new arrays and never writes into
 its inputs (the tests pass read-only arrays to hold that). Shapes use ``N`` samples, ``K`` landmarks (8, in
@@ -10,6 +13,7 @@ index (what a stable descending sort gives), so a result never depends on the so
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
@@ -21,14 +25,17 @@ __all__ = [
     "CrossTopkResult",
     "NEResult",
     "attribute_recall_at_k",
+    "bootstrap_median_interval",
     "confusion_matrix",
     "cross_dataset_topk",
     "ctu_allowed_categories",
     "ctu_target_sets",
+    "iou",
     "mask_logits_to_targets",
     "mean_over_landmarks",
     "normalized_error",
     "topk_accuracy",
+    "wilson_interval",
 ]
 
 
@@ -411,3 +418,34 @@ def confusion_matrix(pred: np.ndarray, true: np.ndarray, num_classes: int) -> np
         if np.any((arr < 0) | (arr >= num_classes)):
             raise ValueError(f"confusion_matrix: {name} has values outside 0..{num_classes - 1}")
     return np.bincount(t * num_classes + p, minlength=num_classes * num_classes).reshape(num_classes, num_classes)
+
+
+def iou(a: np.ndarray, b: np.ndarray) -> float:
+    """Intersection over union of two boolean masks of one shape (1.0 when both are empty)."""
+    union = int(np.count_nonzero(a | b))
+    return 1.0 if union == 0 else int(np.count_nonzero(a & b)) / union
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """Wilson score interval of a proportion: ``(low, high)`` in [0, 1] (``(nan, nan)`` for ``n == 0``)."""
+    if n == 0:
+        return math.nan, math.nan
+    p = successes / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def bootstrap_median_interval(
+    values: np.ndarray, resamples: int = 2000, level: float = 0.95, seed: int = 0
+) -> tuple[float, float]:
+    """Percentile-bootstrap interval of the median of ``values (N,)`` (NaNs dropped; ``(nan, nan)`` if empty)."""
+    v = np.asarray(values, np.float64)
+    v = v[np.isfinite(v)]
+    if len(v) == 0:
+        return math.nan, math.nan
+    rng = np.random.default_rng(seed)
+    medians = np.median(v[rng.integers(0, len(v), size=(resamples, len(v)))], axis=1)
+    alpha = (1.0 - level) / 2
+    return float(np.quantile(medians, alpha)), float(np.quantile(medians, 1 - alpha))
