@@ -6,7 +6,7 @@ workspace box, a lift that leaves it, or a speed above the limit raises :class:`
 
 Frames: world coordinates in metres, ``z`` up, the table top at ``z = 0``. Camera extrinsics map world to the
 OpenCV camera frame (``x`` right, ``y`` down, ``z`` forward); pixel coordinates have integer values at pixel
-centres.
+centres. The camera math (projection, back-projection onto the table, homographies) is :mod:`cml.robot.geometry`.
 """
 
 from __future__ import annotations
@@ -15,6 +15,8 @@ from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
 import numpy as np
+
+from cml.robot.geometry import pixels_to_table, project_points
 
 
 @dataclass
@@ -60,27 +62,10 @@ class Observation:
         """
         return project_points(points_xyz, self.intrinsics, self.extrinsics)
 
-
-def project_points(
-    points_xyz: np.ndarray, intrinsics: np.ndarray, extrinsics: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Pinhole projection.
-
-    Args:
-        points_xyz: (N, 3) world metres.
-        intrinsics: (3, 3) ``K``.
-        extrinsics: (4, 4) world-to-camera (OpenCV frame).
-
-    Returns:
-        ``(pixels (N, 2), depth_m (N,))``; pixels of points at or behind the camera are NaN.
-    """
-    pts = np.asarray(points_xyz, np.float64).reshape(-1, 3)
-    cam = pts @ extrinsics[:3, :3].T + extrinsics[:3, 3]
-    z = cam[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        uv = (cam @ intrinsics.T)[:, :2] / z[:, None]
-    uv[z <= 0] = np.nan
-    return uv, z
+    def pixels_to_table(self, pixels_px: np.ndarray, plane_z_m: float = 0.0) -> np.ndarray:
+        """Back-project pixels (N, 2) of this frame onto the plane ``z = plane_z_m``: (N, 3) world metres, NaN rows
+        for pixels whose ray misses it (see :func:`cml.robot.geometry.pixels_to_table`)."""
+        return pixels_to_table(pixels_px, self.intrinsics, self.extrinsics, plane_z_m)
 
 
 class WorkspaceError(ValueError):

@@ -21,6 +21,7 @@ from collections.abc import Mapping
 import mujoco
 import numpy as np
 
+from cml.robot.geometry import intrinsics_from_fovy
 from cml.robot.sim.scene import GRIPPER_GROUP
 
 #: 1 for geom groups the renderer draws (mjvOption default: groups 0-2), as ``mj_ray`` wants it.
@@ -28,9 +29,9 @@ DRAWN_GROUPS = np.array([1 if g < GRIPPER_GROUP else 0 for g in range(6)], np.ui
 
 
 def camera_intrinsics(model: mujoco.MjModel, camera_id: int, width_px: int, height_px: int) -> np.ndarray:
-    """(3, 3) ``K`` of a MuJoCo camera rendered at ``width_px x height_px`` (integer coordinates at pixel centres)."""
-    f = 0.5 * height_px / np.tan(np.deg2rad(float(model.cam_fovy[camera_id])) / 2)
-    return np.array([[f, 0, (width_px - 1) / 2], [0, f, (height_px - 1) / 2], [0, 0, 1]], np.float64)
+    """(3, 3) ``K`` of a MuJoCo camera rendered at ``width_px x height_px`` (integer coordinates at pixel centres):
+    reads the camera's ``fovy`` (degrees) and leaves the math to :func:`cml.robot.geometry.intrinsics_from_fovy`."""
+    return intrinsics_from_fovy(np.deg2rad(float(model.cam_fovy[camera_id])), width_px, height_px)
 
 
 def camera_extrinsics(data: mujoco.MjData, camera_id: int) -> np.ndarray:

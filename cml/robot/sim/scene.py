@@ -15,6 +15,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from cml.robot.geometry import fovy_from_focal, intrinsics_from_fovy
 from cml.robot.sim.garments import Garment
 
 NUM_GRIPPERS = 2
@@ -77,8 +78,7 @@ class CameraSpec:
     @property
     def intrinsics(self) -> np.ndarray:
         """(3, 3) ``K`` with integer pixel coordinates at pixel centres."""
-        f = 0.5 * self.height_px / np.tan(np.deg2rad(self.fovy_deg) / 2)
-        return np.array([[f, 0, (self.width_px - 1) / 2], [0, f, (self.height_px - 1) / 2], [0, 0, 1]], np.float64)
+        return intrinsics_from_fovy(np.deg2rad(self.fovy_deg), self.width_px, self.height_px)
 
     def with_size(self, width_px: int, height_px: int) -> CameraSpec:
         """The same camera rendering ``width_px x height_px`` (same field of view)."""
@@ -86,9 +86,7 @@ class CameraSpec:
 
     def with_focal(self, focal_px: float) -> CameraSpec:
         """The same camera with focal length ``focal_px`` (``fx = fy``) at its current image size."""
-        if not focal_px > 0:
-            raise ValueError(f"focal_px must be > 0, got {focal_px}")
-        return replace(self, fovy_deg=float(np.rad2deg(2 * np.arctan(0.5 * self.height_px / focal_px))))
+        return replace(self, fovy_deg=float(np.rad2deg(fovy_from_focal(focal_px, self.height_px))))
 
     def xyaxes(self) -> np.ndarray:
         """(6,) the MJCF ``xyaxes`` (camera x = image right, camera y = image up; it looks along -z)."""

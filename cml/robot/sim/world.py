@@ -12,7 +12,8 @@ import mujoco
 import numpy as np
 
 from cml.data.tables import NUM_LANDMARKS
-from cml.robot.interface import Observation, Workspace, WorkspaceError, project_points
+from cml.robot.geometry import in_image, project_points
+from cml.robot.interface import Observation, Workspace, WorkspaceError
 from cml.robot.sim.garments import CATEGORY_TYPE_LOWER, CATEGORY_TYPE_UPPER, Garment
 from cml.robot.sim.render import FrameRenderer, camera_extrinsics, camera_intrinsics, landmark_visibility
 from cml.robot.sim.scene import (
@@ -311,7 +312,7 @@ class GarmentWorld:
         xyz = self.landmarks_xyz()
         has = self.garment.has_landmark
         uv, z = project_points(np.nan_to_num(xyz), k, ext)
-        in_pic = has & (z > 0) & (uv[:, 0] >= -0.5) & (uv[:, 0] <= w - 0.5) & (uv[:, 1] >= -0.5) & (uv[:, 1] <= h - 0.5)
+        in_pic = has & (z > 0) & in_image(uv, w, h)
         seen = landmark_visibility(
             self.model, self.data, self.data.cam_xpos[cam_id], self.garment.landmark_vertex, self._vertex_triangles
         )
