@@ -68,7 +68,7 @@ def make_data(out: Path, count: int, size: tuple[int, int], workers: int) -> Pat
 
 def augmentation_sheet(root: Path, path: Path, input_size: int, aug_cfg: dict[str, Any]) -> None:
     """Rows: 6 samples; columns: the crop, then 4 augmented draws, landmarks drawn in their colours."""
-    from cml.train.report import LANDMARK_COLORS_RGB
+    from cml.train.figures import LANDMARK_COLORS_RGB
 
     anns = read_dataset(root, format="inlab", split="train")[:6]
     aug = build_augment(rotation=aug_cfg.get("rotation"), elastic=aug_cfg.get("elastic"), seed=0)
@@ -162,10 +162,11 @@ def onnx_parity(model: torch.nn.Module, onnx_path: Path, ds: LandmarkDataset) ->
 
 
 def run(args: argparse.Namespace) -> Path:
-    from cml.train import report as R
     from cml.train.builders import make_dataset, read_all, select_split
     from cml.train.eval_cli import evaluate, load_model
     from cml.train.export import export_onnx
+    from cml.train.figures import plot_loss_curves
+    from cml.train.metrics_file import read_metrics_json
     from cml.train.train import train
 
     out = Path(args.out).resolve()
@@ -233,11 +234,11 @@ def run(args: argparse.Namespace) -> Path:
     # plots
     curves = {k: [tuple(p) for p in v] for k, v in history.items() if k == "train_loss" and v}
     if curves:
-        R.plot_loss_curves(curves, out / "loss.png", title="training loss (total, per step)")
+        plot_loss_curves(curves, out / "loss.png", title="training loss (total, per step)")
     val_curves = {k: [tuple(p) for p in v] for k, v in history.items() if k.startswith("val_") and v}
     if val_curves:
-        R.plot_loss_curves(val_curves, out / "val_curves.png", title="validation per epoch (NE avg, top-1)")
-    metrics = {name: R.read_metrics_json(d / "metrics.json") for name, d in evals.items()}
+        plot_loss_curves(val_curves, out / "val_curves.png", title="validation per epoch (NE avg, top-1)")
+    metrics = {name: read_metrics_json(d / "metrics.json") for name, d in evals.items()}
     ne_rows = {name: m["ne"]["per_landmark"] + [m["ne"]["average"]] for name, m in metrics.items() if m.get("ne")}
     _plot_ne(ne_rows, out / "ne_per_landmark.png")
     timings["total"] = time.perf_counter() - t_start
@@ -275,7 +276,7 @@ def _report(
     metrics: dict[str, dict[str, Any]], evals: dict[str, Path], timings: dict[str, float], train_samples: int,
     history: dict[str, Any], args: argparse.Namespace, baseline: dict[str, Any],
 ) -> str:  # fmt: skip
-    from cml.train import report as R
+    from cml.train.result_tables import ne_table_markdown
 
     lines = ["# cml demo report", ""]
     lines.append(
@@ -317,7 +318,7 @@ def _report(
         rows[f"{name} (n={m.get('num_samples')})"] = [*(m["ne"]["per_landmark"]), m["ne"]["average"]]
         if name in baseline:
             rows[f"{name}: mean training shape"] = baseline[name]
-    lines.append(R.ne_table_markdown(rows, title="Normalized error (lower is better)"))
+    lines.append(ne_table_markdown(rows, title="Normalized error (lower is better)"))
     lines.append("")
     lines.append("Each *mean training shape* row predicts every landmark at its mean position in the training crops: "
                  "the floor a landmark network has to beat.")  # fmt: skip

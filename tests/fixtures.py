@@ -1,4 +1,4 @@
-"""Tiny In-Lab-format datasets of drawn garments for training tests (written by the tests, never committed)."""
+"""Tiny test inputs: In-Lab-format datasets of drawn garments (written by the tests, never committed), NE results."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ import cv2
 import numpy as np
 
 from cml.data.tables import LANDMARK_KEYS, category_index
+from cml.metrics import NEResult, normalized_error
 
 
 def write_inlab_dataset(
@@ -59,3 +60,15 @@ def write_inlab_dataset(
         w.writerows(rows)
     (root / "manifest.json").write_text(json.dumps({"left_right": "image", "generator": "tests.fixtures"}))
     return root
+
+
+def tiny_ne(offset_px: float) -> NEResult:
+    """One 100 x 100 image, L.Col and R.Hem visible, both predicted ``offset_px`` to the right."""
+    true = np.zeros((1, 8, 2))
+    true[0, 0] = [20, 20]
+    true[0, 7] = [80, 90]
+    pred = true.copy()
+    pred[0, [0, 7], 0] += offset_px
+    visible = np.zeros((1, 8))
+    visible[0, [0, 7]] = 1
+    return normalized_error(pred, true, visible, (100, 100))

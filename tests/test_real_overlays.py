@@ -11,7 +11,7 @@ import pytest
 from cml.data.ctu import read_ctu_folder
 from cml.data.inlab import read_inlab
 from cml.data.schema import load_sample
-from cml.train.report import LANDMARK_COLORS_RGB, overlay_gallery
+from cml.train.figures import LANDMARK_COLORS_RGB, overlay_gallery
 
 pytestmark = pytest.mark.data
 

@@ -22,10 +22,10 @@ from omegaconf import DictConfig, OmegaConf
 from cml.data.errors import ProblemReport
 from cml.data.schema import Annotation
 from cml.models.network import MODEL_CONFIGS, LandmarkCategoryNet
-from cml.train import report as R
 from cml.train.builders import make_dataset, read_all, select_split
 from cml.train.evaluate import Forward, make_loader, onnx_forward, predict, torch_forward, write_artifacts
 from cml.train.export import load_checkpoint_model
+from cml.train.result_tables import compare_runs
 from cml.train.train import resolve_device
 
 
@@ -92,7 +92,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.add_argument("--names", nargs="+", default=None)
         parser.add_argument("--out", default=None, help="also write the table to this Markdown file")
         args = parser.parse_args(argv[1:])
-        table = R.compare_runs(args.runs, names=args.names)
+        table = compare_runs(args.runs, names=args.names)
         print(table)
         if args.out:
             Path(args.out).write_text(table + "\n")

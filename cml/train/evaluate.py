@@ -17,7 +17,9 @@ from cml.data.codec import HeatmapCodec
 from cml.data.dataset import LandmarkDataset, collate_skip, item_image, record_skipped
 from cml.data.errors import ProblemReport
 from cml.data.tables import CATEGORY_NAMES, FLIP_INDICES, IMAGE_MEAN, IMAGE_STD, NO_CATEGORY
-from cml.train import report as R
+from cml.train.figures import overlay_gallery, plot_confusion_matrix
+from cml.train.metrics_file import build_metrics, write_metrics_json
+from cml.train.result_tables import accuracy_table_markdown, ne_table_markdown
 
 Forward = Callable[[torch.Tensor], dict[str, np.ndarray]]
 
@@ -128,25 +130,25 @@ def write_artifacts(
     """Write ``metrics.json``, ``ne_table.md``, ``confusion.png`` and ``gallery.png`` under ``out_dir``."""
     out_dir.mkdir(parents=True, exist_ok=True)
     ne, topk, cross = score(pred, swap_if_better=swap_if_better, target_sets=target_sets)
-    metrics = R.build_metrics(
+    metrics = build_metrics(
         dataset_name, ne=ne, swap_if_better=swap_if_better, topk=topk, cross_topk=cross, split=split,
         model=model_name, num_samples=int(len(pred.index)), extra=extra,
     )  # fmt: skip
-    R.write_metrics_json(out_dir / "metrics.json", metrics)
-    table = R.ne_table_markdown({model_name or "model": ne}, title=f"Normalized error on {dataset_name}")
+    write_metrics_json(out_dir / "metrics.json", metrics)
+    table = ne_table_markdown({model_name or "model": ne}, title=f"Normalized error on {dataset_name}")
     if topk is not None:
-        table += "\n\n" + R.accuracy_table_markdown({model_name or "model": topk}, title="Category accuracy")
+        table += "\n\n" + accuracy_table_markdown({model_name or "model": topk}, title="Category accuracy")
     (out_dir / "ne_table.md").write_text(table + "\n")
     valid = pred.category != NO_CATEGORY
     if valid.any():
         cm = M.confusion_matrix(pred.logits[valid].argmax(1), pred.category[valid], len(CATEGORY_NAMES))
-        R.plot_confusion_matrix(cm, list(CATEGORY_NAMES), out_dir / "confusion.png")
+        plot_confusion_matrix(cm, list(CATEGORY_NAMES), out_dir / "confusion.png")
     n = min(gallery_size, len(pred.index))
     images = [denormalize(item_image(dataset, int(i))) for i in pred.index[:n]]
     lms = pred.landmarks[:n]
     if swap_if_better:  # draw the order that was scored
         lms = np.where(ne.swapped[:n, None, None], lms[:, list(FLIP_INDICES)], lms)
-    R.overlay_gallery(images, lms, pred.true[:n], pred.visible[:n], out_dir / "gallery.png")
+    overlay_gallery(images, lms, pred.true[:n], pred.visible[:n], out_dir / "gallery.png")
     return metrics
 
 

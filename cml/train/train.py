@@ -420,7 +420,7 @@ def _log_epoch(
     writer.add_scalar("train/epoch_lr", optimizer.param_groups[0]["lr"], step)
     n = min(int(cfg.train.val_images), len(pred.index))
     if n:
-        from cml.train.report import overlay_gallery
+        from cml.train.figures import overlay_gallery
 
         images = [denormalize(item_image(val_ds, int(i))) for i in pred.index[:n]]
         path = Path(cfg.out_dir) / "val_latest.png"
