@@ -18,7 +18,7 @@ import numpy as np
 
 from cml.classic.folds import SCENE_TYPES, generate_scene, improved_config, paper_config
 from cml.classic.folds.improved import detect_folds_improved
-from cml.classic.folds.pipeline import detect_folds_paper
+from cml.classic.folds.paper import detect_folds_paper
 from cml.classic.folds.result import FoldDetection
 from cml.paths import shared_data_root
 

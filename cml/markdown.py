@@ -1,7 +1,7 @@
 """Markdown tables and the number formatting their cells need: one helper for every report in the package.
 
-Used by the training reports (:mod:`cml.train.result_tables`) and the classic baselines' evaluations
-(:mod:`cml.classic.folds.evaluate`). Pure Python; a cell is any string, ``|`` is escaped and a newline becomes a space.
+Used by the training reports (:mod:`cml.train.result_tables`) and the classic baselines' evaluations (through
+:mod:`cml.classic.report`). Pure Python; a cell is any string, ``|`` is escaped and a newline becomes a space.
 """
 
 from __future__ import annotations

@@ -41,11 +41,19 @@ import numpy as np
 
 from cml.classic.folds.config import FoldConfig, improved_config, paper_config
 from cml.classic.folds.improved import detect_folds_improved
-from cml.classic.folds.pipeline import detect_folds_paper
+from cml.classic.folds.paper import detect_folds_paper
 from cml.classic.folds.result import FoldDetection, draw_detection
 from cml.classic.folds.scenes import SCENE_TYPES, FoldScene, generate_scene, reflect_raster
-from cml.markdown import format_interval, markdown_table
-from cml.metrics import bootstrap_median_interval, iou, wilson_interval
+from cml.classic.report import (
+    Column,
+    interval_table,
+    json_safe,
+    median_with_interval,
+    montage,
+    rate_with_interval,
+    write_png,
+)
+from cml.metrics import iou
 
 SUCCESS_IOU = 0.9
 #: An unfold direction within this angle of the truth counts as right in the ``direction_ok`` column (degrees).
@@ -158,68 +166,37 @@ def summarise(records: Sequence[dict[str, Any]], key: str = "scene_type") -> lis
         groups.setdefault(("all", str(r["method"])), []).append(r)
     rows = []
     for (group, method), rs in groups.items():
-        n = len(rs)
-        row: dict[str, Any] = {key: group, "method": method, "n": n}
+        row: dict[str, Any] = {key: group, "method": method, "n": len(rs)}
         for name in ("angle_deg", "place_error_mm", "iou"):
-            v = np.array([float(r[name]) for r in rs])
-            finite = v[np.isfinite(v)]
-            row[name] = float(np.median(finite)) if len(finite) else math.nan
-            row[name + "_ci"] = bootstrap_median_interval(v)
+            row[name], row[name + "_ci"] = median_with_interval([float(r[name]) for r in rs])
         angles = np.array([float(r["angle_deg"]) for r in rs])
-        scored = int(np.isfinite(angles).sum())
-        k_dir = int((angles[np.isfinite(angles)] <= DIRECTION_OK_DEG).sum())
-        row["direction_ok"] = k_dir / scored if scored else math.nan
-        row["direction_ok_ci"] = wilson_interval(k_dir, scored)
+        direction_ok = np.where(np.isfinite(angles), angles <= DIRECTION_OK_DEG, np.nan)
+        row["direction_ok"], row["direction_ok_ci"] = rate_with_interval(direction_ok)
         for name in ("pick_on_flap", "success"):
-            k = int(sum(float(r[name]) for r in rs))
-            row[name] = k / n
-            row[name + "_ci"] = wilson_interval(k, n)
+            row[name], row[name + "_ci"] = rate_with_interval([float(r[name]) for r in rs])
         rows.append(row)
     order = {m: i for i, m in enumerate(METHODS)}
     return sorted(rows, key=lambda r: (str(r[key]) == "all", str(r[key]), order.get(str(r["method"]), 99)))
 
 
-#: The empty cell of the folds tables (an em dash, as they have always printed).
-_NONE = "—"
-
-
-def _cell(value: Any, ci: Any, scale: float = 1.0, digits: int = 0) -> str:
-    return format_interval(float(value), ci, scale, digits, missing=_NONE)
-
-
 def summary_table(rows: Sequence[dict[str, Any]], key: str = "scene_type") -> str:
     """The summary as a Markdown table (medians / percentages with 95 % intervals in brackets), ending with a
     newline."""
-    header = [key, "method", "n", "angle error ° (median)", f"direction ≤ {DIRECTION_OK_DEG:.0f}° %", "pick on flap %",
-              "place error mm (median)", f"success % (IoU ≥ {SUCCESS_IOU})", "IoU after unfold (median)"]  # fmt: skip
-    body = [
-        [str(r[key]), str(r["method"]), str(r["n"]), _cell(r["angle_deg"], r["angle_deg_ci"], 1.0, 1),
-         _cell(r["direction_ok"], r["direction_ok_ci"], 100), _cell(r["pick_on_flap"], r["pick_on_flap_ci"], 100),
-         _cell(r["place_error_mm"], r["place_error_mm_ci"], 1.0, 1), _cell(r["success"], r["success_ci"], 100),
-         _cell(r["iou"], r["iou_ci"], 1.0, 2)]  # fmt: skip
-        for r in rows
+    columns = [
+        Column(key, key),
+        Column("method", "method"),
+        Column("n", "n", align="right"),
+        Column("angle error ° (median)", "angle_deg", 1.0, 1),
+        Column(f"direction ≤ {DIRECTION_OK_DEG:.0f}° %", "direction_ok", 100, 0),
+        Column("pick on flap %", "pick_on_flap", 100, 0),
+        Column("place error mm (median)", "place_error_mm", 1.0, 1),
+        Column(f"success % (IoU ≥ {SUCCESS_IOU})", "success", 100, 0),
+        Column("IoU after unfold (median)", "iou", 1.0, 2),
     ]
-    return markdown_table(header, body, align=["none", "none", "right"] + ["none"] * 6)
+    return interval_table(rows, columns)
 
 
 # --------------------------------------------------------------------------------------------- real captures
-def _tile(img: np.ndarray, width: int) -> np.ndarray:
-    h, w = img.shape[:2]
-    return cv2.resize(img, (width, int(round(h * width / w))), interpolation=cv2.INTER_AREA)
-
-
-def montage(tiles: Sequence[np.ndarray], columns: int, width: int) -> np.ndarray:
-    """Tiles (RGB, any size) resized to ``width`` and laid out in rows of ``columns``: (H, W, 3) uint8."""
-    small = [_tile(t, width) for t in tiles]
-    th = max(t.shape[0] for t in small)
-    rows = []
-    for i in range(0, len(small), columns):
-        row = [np.pad(t, ((0, th - t.shape[0]), (0, 0), (0, 0))) for t in small[i : i + columns]]
-        row += [np.zeros((th, width, 3), np.uint8)] * (columns - len(row))
-        rows.append(np.hstack(row))
-    return np.vstack(rows)
-
-
 def _inside(mask: np.ndarray, p: np.ndarray) -> bool:
     return _on(mask, p)
 
@@ -311,8 +288,7 @@ def run_real(root: Path, out: Path, tile_px: int = 320) -> dict[str, Any]:
         out.mkdir(parents=True, exist_ok=True)
         for method, figs in tiles.items():
             for width, suffix in ((tile_px, ""), (200, "_small")):
-                img = montage(figs, 6, width)
-                cv2.imwrite(str(out / f"gallery_real_{method}{suffix}.png"), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+                write_png(out / f"gallery_real_{method}{suffix}.png", montage(figs, 6, width))
     all_ok = all(bool(r[m]["on_table"]) for r in captures for m in configs)
     return {"captures": captures, "all_pick_place_on_table": all_ok, "ctu": ctu_result}
 
@@ -335,23 +311,10 @@ def synthetic_gallery(out: Path, seed: int = 0) -> None:
         tiles.append(gt)
     out.mkdir(parents=True, exist_ok=True)
     for width, suffix in ((320, ""), (200, "_small")):
-        img = montage(tiles, 3, width)
-        cv2.imwrite(str(out / f"gallery_synthetic{suffix}.png"), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+        write_png(out / f"gallery_synthetic{suffix}.png", montage(tiles, 3, width))
 
 
 # ------------------------------------------------------------------------------------------------------- CLI
-def _json_safe(obj: object) -> object:
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {str(k): _json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_json_safe(v) for v in obj]
-    if isinstance(obj, np.generic):
-        return _json_safe(obj.item())
-    return obj
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """``cml-eval-folds``: print the Markdown table; write ``metrics.json``, ``table.md`` and galleries."""
     parser = argparse.ArgumentParser(prog="cml-eval-folds", description=__doc__.split("\n")[0])
@@ -396,7 +359,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                           f"(depth-to-colour alignment IoU {info['alignment_iou']:.2f})")  # fmt: skip
         else:
             print(f"\nreal captures skipped: {root} not found", file=sys.stderr)
-    (out / "metrics.json").write_text(json.dumps(_json_safe(result), indent=1))
+    (out / "metrics.json").write_text(json.dumps(json_safe(result), indent=1))
     (out / "table.md").write_text(table)
     print(f"\nwrote {out / 'metrics.json'} and {out / 'table.md'} ({time.perf_counter() - t0:.0f} s)")
     return 0

@@ -1,6 +1,6 @@
 """Improved fold detector: table-plane heights, a two-layer split, and a crease test along the contour.
 
-Same interface and output as :func:`cml.classic.folds.pipeline.detect_folds_paper`. What changes and why:
+Same interface and output as :func:`cml.classic.folds.paper.detect_folds_paper`. What changes and why:
 
 - Heights are measured above the fitted table plane (a tilted table no longer looks like a ramp) and averaged
   over ``smooth_px`` windows of valid garment pixels only. With 1-3 mm cloth and a ~3 mm quantised sensor a
@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 
 from cml.classic.folds.config import FoldConfig, improved_config
-from cml.classic.folds.pipeline import StageTimer, finish, front_end
+from cml.classic.folds.front_end import StageTimer, finish, front_end
 from cml.classic.folds.preprocess import masked_box_mean, polygon_edges, reflect_across_line_on_plane
 from cml.classic.folds.result import CandidatePath, FoldDetection
 
@@ -170,7 +170,7 @@ def detect_folds_improved(
     oracle_garment: np.ndarray | None = None,
     oracle_flap: np.ndarray | None = None,
 ) -> FoldDetection:
-    """The improved detector on one frame (arguments as :func:`~cml.classic.folds.pipeline.detect_folds_paper`).
+    """The improved detector on one frame (arguments as :func:`~cml.classic.folds.paper.detect_folds_paper`).
 
     Returns:
         A :class:`~cml.classic.folds.result.FoldDetection`; ``paths[i].score`` is the crease score of polygon

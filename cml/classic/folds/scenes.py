@@ -235,32 +235,31 @@ def _smooth_field(rng: np.random.Generator, shape: tuple[int, int], cells: int, 
     return field_ / max(float(field_.std()), 1e-6) * sigma
 
 
-def generate_scene(
-    scene_type: str, index: int, seed: int = 0, config: RenderConfig | None = None
-) -> FoldScene:
-    """Render scene ``index`` of ``scene_type`` (deterministic in ``(scene_type, index, seed)``).
+@dataclass(frozen=True)
+class _Folded:
+    """A garment laid out on the table raster and folded (the output of :func:`_lay_out_and_fold`).
 
-    Args:
-        scene_type: a key of :data:`SCENE_TYPES`.
-        index: scene number; also picks the cloth thickness ``THICKNESSES_M[index % 3]``.
-        seed: benchmark seed.
-        config: camera/sensor model (defaults to :class:`RenderConfig`).
-
-    Returns:
-        A :class:`FoldScene`.
+    ``count``/``moved``/``prev``: (Hr, Wr) int16 layer counts after the last fold, moved by it, before it;
+    ``point`` (col, row) and unit ``normal`` of the last fold line on the raster; ``origin`` (2,) table metres of
+    cell (0, 0).
     """
-    if scene_type not in SCENE_TYPES:
-        raise ValueError(f"generate_scene: unknown scene_type {scene_type!r}; known: {sorted(SCENE_TYPES)}")
-    cfg = config or RenderConfig()
-    spec = SCENE_TYPES[scene_type]
-    type_id = sorted(SCENE_TYPES).index(scene_type)
-    rng = np.random.default_rng([seed, type_id, index])
-    kind = spec.garments[int(rng.integers(len(spec.garments)))]
-    thickness = THICKNESSES_M[index % len(THICKNESSES_M)]
 
-    # Camera first, then a garment pose whose folded and unfolded states both stay inside the image.
-    k = np.array([[cfg.focal_px, 0, (cfg.width - 1) / 2], [0, cfg.focal_px, (cfg.height - 1) / 2], [0, 0, 1]])
-    r, c, tilt = _camera(rng, cfg, spec.oblique)
+    count: np.ndarray
+    moved: np.ndarray
+    prev: np.ndarray
+    point: np.ndarray
+    normal: np.ndarray
+    origin: np.ndarray
+
+
+def _lay_out_and_fold(
+    rng: np.random.Generator, cfg: RenderConfig, spec: SceneType, kind: str, camera: tuple[np.ndarray, ...]
+) -> _Folded:
+    """A random garment pose, folded ``spec.folds`` times, whose folded and unfolded states stay in view.
+
+    Up to 30 attempts; after each one that leaves the image (12 px margin) the garment shrinks by 5 %.
+    """
+    k, r, c = camera
     res = cfg.raster_res_m
     span = np.array([1.2, 1.0])
     origin = -span / 2
@@ -292,15 +291,38 @@ def generate_scene(
         ):
             break
         shrink *= 0.95
-    fold_point_m = origin + point * res
-    unfold_dir_m = normal.copy()  # the flap came from the normal side, so unfolding moves it along +normal
+    return _Folded(count, moved, prev, point, normal, origin)
 
-    # Cloth surface height on the raster.
-    undulation = _smooth_field(rng, (hr, wr), 12, cfg.undulation_m) * np.maximum(count, 1)
-    surface = (count.astype(np.float32) * thickness + (count > 0) * undulation).astype(np.float32)
-    surface = cv2.GaussianBlur(surface, (0, 0), 1.0)
 
-    # Rays.
+def _cloth_surface(rng: np.random.Generator, count: np.ndarray, thickness_m: float, cfg: RenderConfig) -> np.ndarray:
+    """(Hr, Wr) float32 cloth height on the raster: ``thickness * layers`` plus an undulation, lightly blurred."""
+    undulation = _smooth_field(rng, count.shape, 12, cfg.undulation_m) * np.maximum(count, 1)
+    surface = (count.astype(np.float32) * thickness_m + (count > 0) * undulation).astype(np.float32)
+    return cv2.GaussianBlur(surface, (0, 0), 1.0)
+
+
+@dataclass(frozen=True)
+class _Rays:
+    """Every pixel's viewing ray met with the table top (z = 0).
+
+    ``dirs`` (H, W, 3) world directions; ``map_x``/``map_y`` (H, W) float32 raster coordinates of the hit;
+    ``on_table`` (H, W) bool, the hit lies on the table (else the ray goes on to the floor).
+    """
+
+    dirs: np.ndarray
+    map_x: np.ndarray
+    map_y: np.ndarray
+    on_table: np.ndarray
+
+    def sample_mask(self, raster: np.ndarray) -> np.ndarray:
+        """(H, W) bool image of a raster mask (nearest cell)."""
+        img = cv2.remap(raster.astype(np.uint8), self.map_x, self.map_y, cv2.INTER_NEAREST, borderValue=0)
+        return img > 0
+
+
+def _cast_rays(cfg: RenderConfig, camera: tuple[np.ndarray, ...], origin: np.ndarray) -> _Rays:
+    k, r, c = camera
+    res = cfg.raster_res_m
     us, vs = np.meshgrid(np.arange(cfg.width, dtype=np.float64), np.arange(cfg.height, dtype=np.float64))
     rays = np.stack([(us - k[0, 2]) / k[0, 0], (vs - k[1, 2]) / k[1, 1], np.ones_like(us)], axis=-1)
     dirs = rays @ r  # (H, W, 3) world directions (rows of r are camera axes)
@@ -308,20 +330,19 @@ def generate_scene(
     xy = c[:2] + lam0[..., None] * dirs[..., :2]
     map_x = ((xy[..., 0] - origin[0]) / res).astype(np.float32)
     map_y = ((xy[..., 1] - origin[1]) / res).astype(np.float32)
-    height_img = cv2.remap(surface, map_x, map_y, cv2.INTER_LINEAR, borderValue=0.0)
-    depth = (height_img - c[2]) / dirs[..., 2]
     on_table = (np.abs(xy[..., 0]) <= cfg.table_size_m[0] / 2) & (np.abs(xy[..., 1]) <= cfg.table_size_m[1] / 2)
-    depth = np.where(on_table, depth, (-cfg.floor_below_m - c[2]) / dirs[..., 2])
+    return _Rays(dirs, map_x, map_y, on_table)
 
-    def sample_mask(raster: np.ndarray) -> np.ndarray:
-        img = cv2.remap(raster.astype(np.uint8), map_x, map_y, cv2.INTER_NEAREST, borderValue=0)
-        return img > 0
 
-    garment = sample_mask(count > 0)
-    flap = sample_mask(moved > 0)
-    unfolded = sample_mask(prev > 0)
+def _true_depth(surface: np.ndarray, rays: _Rays, camera_c: np.ndarray, cfg: RenderConfig) -> np.ndarray:
+    """(H, W) float64 metres along the optical axis to the cloth surface, the table, or the floor beyond it."""
+    height_img = cv2.remap(surface, rays.map_x, rays.map_y, cv2.INTER_LINEAR, borderValue=0.0)
+    depth = (height_img - camera_c[2]) / rays.dirs[..., 2]
+    return np.where(rays.on_table, depth, (-cfg.floor_below_m - camera_c[2]) / rays.dirs[..., 2])
 
-    # Sensor: correlated + white noise, quantisation, dropouts.
+
+def _sensor(rng: np.random.Generator, depth: np.ndarray, cfg: RenderConfig) -> np.ndarray:
+    """What the sensor reports: correlated + white noise, quantisation, random and blob dropouts; uint16 mm."""
     shape = (cfg.height, cfg.width)
     depth = depth + _smooth_field(rng, shape, 8, cfg.correlated_sigma_m)
     depth = depth + rng.normal(0.0, 1.0, shape) * cfg.noise_sigma_m * depth**2
@@ -334,40 +355,91 @@ def generate_scene(
         centre = (int(rng.integers(cfg.width)), int(rng.integers(cfg.height)))
         cv2.circle(blobs, centre, int(rng.integers(3, 12)), 1, -1)
     depth_mm[invalid | (blobs > 0)] = 0
+    return depth_mm
 
-    # RGB: white table with a light gradient, coloured cloth, upper layers a little brighter, dark layer edges.
+
+def _colour_view(
+    rng: np.random.Generator, count: np.ndarray, garment: np.ndarray, rays: _Rays, cfg: RenderConfig
+) -> np.ndarray:
+    """(H, W, 3) uint8 RGB: white table with a light gradient, coloured cloth, upper layers a little brighter,
+    dark layer edges, grey floor."""
+    shape = (cfg.height, cfg.width)
     hue = rng.uniform(0, 180)
     sat = rng.uniform(110, 230)
     val = rng.uniform(80, 220)
     cloth = cv2.cvtColor(np.array([[[hue, sat, val]]], np.uint8), cv2.COLOR_HSV2RGB)[0, 0].astype(np.float32)
-    layers = cv2.remap(count.astype(np.float32), map_x, map_y, cv2.INTER_NEAREST, borderValue=0.0)
+    layers = cv2.remap(count.astype(np.float32), rays.map_x, rays.map_y, cv2.INTER_NEAREST, borderValue=0.0)
     shade = 1.0 + 0.04 * np.clip(layers - 1, 0, 3)
     edge = cv2.morphologyEx(layers, cv2.MORPH_GRADIENT, np.ones((3, 3), np.uint8)) > 0
     shade = np.where(edge & garment, 0.75, shade)
     table_rgb = 238.0 + _smooth_field(rng, shape, 4, 6.0)
     rgb = np.where(garment[..., None], cloth[None, None, :] * shade[..., None], table_rgb[..., None])
-    rgb = np.where(on_table[..., None], rgb, 90.0)
-    rgb = np.clip(rgb + rng.normal(0.0, 3.0, rgb.shape), 0, 255).astype(np.uint8)
+    rgb = np.where(rays.on_table[..., None], rgb, 90.0)
+    return np.clip(rgb + rng.normal(0.0, 3.0, rgb.shape), 0, 255).astype(np.uint8)
 
-    # Fold line and unfold direction in the image.
-    tangent = np.array([-normal[1], normal[0]])
+
+def _fold_line_in_image(
+    fold_point_m: np.ndarray, unfold_dir_m: np.ndarray, camera: tuple[np.ndarray, ...]
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(two image points of the fold line (2, 2), unit image direction of the unfold (2,))``."""
+    k, r, c = camera
+    tangent = np.array([-unfold_dir_m[1], unfold_dir_m[0]])
     line_px = _project(np.stack([fold_point_m - 0.05 * tangent, fold_point_m + 0.05 * tangent]), k, r, c)
     dir_px = _project(np.stack([fold_point_m, fold_point_m + 0.02 * unfold_dir_m]), k, r, c)
     unfold_dir_px = dir_px[1] - dir_px[0]
-    unfold_dir_px /= np.linalg.norm(unfold_dir_px)
+    return line_px, unfold_dir_px / np.linalg.norm(unfold_dir_px)
+
+
+def generate_scene(
+    scene_type: str, index: int, seed: int = 0, config: RenderConfig | None = None
+) -> FoldScene:
+    """Render scene ``index`` of ``scene_type`` (deterministic in ``(scene_type, index, seed)``).
+
+    Args:
+        scene_type: a key of :data:`SCENE_TYPES`.
+        index: scene number; also picks the cloth thickness ``THICKNESSES_M[index % 3]``.
+        seed: benchmark seed.
+        config: camera/sensor model (defaults to :class:`RenderConfig`).
+
+    Returns:
+        A :class:`FoldScene`.
+    """
+    if scene_type not in SCENE_TYPES:
+        raise ValueError(f"generate_scene: unknown scene_type {scene_type!r}; known: {sorted(SCENE_TYPES)}")
+    cfg = config or RenderConfig()
+    spec = SCENE_TYPES[scene_type]
+    type_id = sorted(SCENE_TYPES).index(scene_type)
+    rng = np.random.default_rng([seed, type_id, index])
+    kind = spec.garments[int(rng.integers(len(spec.garments)))]
+    thickness = THICKNESSES_M[index % len(THICKNESSES_M)]
+
+    # Camera first, then a garment pose whose folded and unfolded states both stay inside the image. The order
+    # of the random draws (camera, pose and folds, undulation, sensor, colours) fixes every scene.
+    k = np.array([[cfg.focal_px, 0, (cfg.width - 1) / 2], [0, cfg.focal_px, (cfg.height - 1) / 2], [0, 0, 1]])
+    r, c, tilt = _camera(rng, cfg, spec.oblique)
+    camera = (k, r, c)
+    folded = _lay_out_and_fold(rng, cfg, spec, kind, camera)
+    fold_point_m = folded.origin + folded.point * cfg.raster_res_m
+    unfold_dir_m = folded.normal.copy()  # the flap came from the normal side, so unfolding moves it along +normal
+    surface = _cloth_surface(rng, folded.count, thickness, cfg)
+    rays = _cast_rays(cfg, camera, folded.origin)
+    garment = rays.sample_mask(folded.count > 0)
+    depth_mm = _sensor(rng, _true_depth(surface, rays, c, cfg), cfg)
+    rgb = _colour_view(rng, folded.count, garment, rays, cfg)
+    line_px, unfold_dir_px = _fold_line_in_image(fold_point_m, unfold_dir_m, camera)
     return FoldScene(
         depth_mm=depth_mm,
         rgb=rgb,
         garment=garment,
-        flap=flap,
-        unfolded=unfolded,
+        flap=rays.sample_mask(folded.moved > 0),
+        unfolded=rays.sample_mask(folded.prev > 0),
         fold_line_px=line_px.astype(np.float32),
         unfold_dir_px=unfold_dir_px.astype(np.float32),
         fold_point_m=fold_point_m,
         unfold_dir_m=unfold_dir_m,
-        count_folded=count,
-        count_flap=moved,
-        count_unfolded=prev,
+        count_folded=folded.count,
+        count_flap=folded.moved,
+        count_unfolded=folded.prev,
         camera_k=k,
         camera_r=r,
         camera_c=c,
@@ -375,6 +447,6 @@ def generate_scene(
         scene_type=scene_type,
         thickness_m=thickness,
         tilt_deg=float(tilt),
-        raster_origin_m=origin,
-        raster_res_m=res,
+        raster_origin_m=folded.origin,
+        raster_res_m=cfg.raster_res_m,
     )

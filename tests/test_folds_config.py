@@ -1,0 +1,15 @@
+"""Fold detector parameters: validation and the two presets."""
+
+from __future__ import annotations
+
+import pytest
+
+from cml.classic.folds.config import FoldConfig, improved_config, paper_config
+
+
+def test_config_rejects_bad_values() -> None:
+    with pytest.raises(ValueError, match="smooth_px"):
+        FoldConfig(smooth_px=10)
+    with pytest.raises(ValueError, match="background"):
+        FoldConfig(background="lidar")  # type: ignore[arg-type]
+    assert paper_config().height_source == "raw" and improved_config().height_source == "plane"
