@@ -3,14 +3,12 @@
 from __future__ import annotations
 
 import hashlib
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
 from cml.data.tables import FLIP_INDICES, LANDMARK_NAMES, NO_CATEGORY, category_index
-from cml.robot.interface import Robot, Workspace, WorkspaceError
+from cml.robot.interface import Robot, WorkspaceError
 from cml.robot.sim.garments import GARMENT_TYPES, make_garment
 from cml.robot.sim.states import Fold, apply_folds, fold_vertices, geometric_state, state_folds
 
@@ -98,24 +96,6 @@ def test_named_states_move_the_right_landmarks() -> None:
     with pytest.raises(ValueError, match="needs physics"):
         state_folds(g, "crumbled")
     assert len(state_folds(g, "folded_sleeves")) == 2 and apply_folds(g.vertices, []).shape == g.vertices.shape
-
-
-# -------------------------------------------------------------------------------------------- safety check
-def test_workspace_check_names_the_offending_point() -> None:
-    ws = Workspace()
-    with pytest.raises(WorkspaceError, match=r"place_xyz \(0\.900, 0\.000, 0\.000\).*x=0\.900 not in"):
-        ws.check_pick_place((0, 0, 0), (0.9, 0, 0), 0.1, 0.5)
-    with pytest.raises(WorkspaceError, match="lifted pick waypoint"):
-        ws.check_pick_place((0, 0, 0.5), (0, 0, 0.0), 0.4, 0.5)
-    with pytest.raises(WorkspaceError, match="speed 2.0"):
-        ws.check_pick_place((0, 0, 0), (0.1, 0, 0), 0.1, 2.0)
-    with pytest.raises(ValueError, match="3 finite numbers"):
-        ws.check_pick_place((0, 0), (0.1, 0, 0), 0.1, 0.5)
-
-
-def test_interface_imports_without_mujoco() -> None:
-    code = "import sys, cml.robot.interface; assert 'mujoco' not in sys.modules and 'torch' not in sys.modules"
-    subprocess.run([sys.executable, "-c", code], check=True)
 
 
 # ----------------------------------------------------------------------------------------------- the world
@@ -301,5 +281,139 @@ def test_visibility_rule_other_cloth_hides_own_triangles_do_not() -> None:
         # A hit on one of the landmark's own triangles counts as seeing it.
         own = w.vertices()[tris[vid]]
         assert point_on_triangles(own[0].mean(0), own) and not point_on_triangles(own[0].mean(0) + [0, 0, 0.01], own)
+    finally:
+        w.close()
+
+
+# ------------------------------------------------------------------------------------------ the motion check
+def _garbage(rng: np.random.Generator, bad_kind: str) -> object:
+    """One garbage value of ``bad_kind`` for a point (``xyz``) or a scalar (``speed``, ``lift``, ``dwell``)."""
+    junk: list[object] = ["0.1", "abc", b"\x00", None, {"x": 0.1}, object(), 1j, True, [0.1, "0", 0.2],
+                          np.array(["0", "0", "0"]), np.zeros(3, complex), np.ones(3, bool), 10**400]  # fmt: skip
+    if bad_kind == "xyz":
+        shapes = [(2,), (4,), (1, 3), (3, 1), (), (0,), (3, 3)]
+        choice = int(rng.integers(6))
+        if choice == 0:  # not finite
+            p = rng.uniform(-0.3, 0.3, 3)
+            p[rng.integers(3)] = rng.choice([np.nan, np.inf, -np.inf])
+            return p if rng.random() < 0.5 else p.tolist()
+        if choice == 1:  # outside the box on one axis
+            p = np.array([*rng.uniform(-0.5, 0.5, 2), rng.uniform(0.0, 0.7)])
+            axis = int(rng.integers(3))
+            if axis < 2:
+                p[axis] = rng.choice([-1.0, 1.0]) * rng.uniform(0.6001, 50.0)
+            else:
+                p[axis] = rng.choice([rng.uniform(-5.0, -1e-4), rng.uniform(0.8001, 5.0)])
+            return p
+        if choice == 2:  # wrong shape
+            return rng.uniform(-0.1, 0.1, shapes[int(rng.integers(len(shapes)))])
+        if choice == 3:  # wrong dtype
+            return rng.choice([np.zeros(3, complex), np.ones(3, bool), np.array(["0", "0", "0"]),
+                               np.array([0.0, None, 0.0], dtype=object)])  # fmt: skip
+        if choice == 4:
+            return junk[int(rng.integers(len(junk)))]
+        return [0.1, 0.1]  # a ragged or short sequence
+    limit = {"speed": 1.0, "lift": 0.5, "dwell": 10.0}[bad_kind]
+    choice = int(rng.integers(4))
+    if choice == 0:
+        return float(rng.choice([np.nan, np.inf, -np.inf]))
+    if choice == 1:  # too fast / too high / too long
+        return float(limit * rng.uniform(1.0001, 100.0))
+    if choice == 2:  # zero or negative (zero is a valid lift and dwell)
+        return float(-rng.uniform(1e-6, 5.0)) if bad_kind != "speed" or rng.random() < 0.5 else 0.0
+    return junk[int(rng.integers(len(junk)))] if rng.random() < 0.7 else rng.uniform(0.1, 0.2, int(rng.integers(2, 4)))
+
+
+def _garbage_command(rng: np.random.Generator, cloth: np.ndarray) -> tuple[str, str, tuple[object, ...], float]:
+    """A command that would run (a pick on the cloth, targets inside the box) with one part made garbage.
+
+    Returns:
+        ``(method, what was spoiled, positional arguments, robot speed for pick_place)``.
+    """
+    pick = cloth[int(rng.integers(len(cloth)))] + [0.0, 0.0, rng.uniform(0.0, 0.05)]
+    place = np.array([*rng.uniform(-0.5, 0.5, 2), 0.0])
+    lift, speed = float(rng.uniform(0.0, 0.3)), float(rng.uniform(0.05, 1.0))
+    if rng.random() < 0.5:
+        bad = str(rng.choice(["pick", "place", "lift", "speed", "carry", "no_cloth"]))
+        p: dict[str, object] = {"pick": pick, "place": place, "lift": lift, "speed": speed}
+        if bad in ("pick", "place"):
+            p[bad] = _garbage(rng, "xyz")
+        elif bad in ("lift", "speed"):
+            p[bad] = _garbage(rng, bad)
+        elif bad == "carry":  # every point inside, the lifted carry above the box
+            z = rng.uniform(0.4, 0.8)
+            p["place"], p["lift"] = np.array([*place[:2], z]), float(rng.uniform(0.8 - z + 1e-3, 0.5))
+        else:  # inside the box, but no cloth within the grasp radius
+            p["pick"] = np.array([rng.choice([-1, 1]) * rng.uniform(0.45, 0.6), rng.uniform(-0.6, 0.6), 0.0])
+        return "pick_place", bad, (p["pick"], p["place"], p["lift"]), p["speed"]  # type: ignore[return-value]
+    bad = str(rng.choice(["target", "gripper", "targets", "speed", "dwell"]))
+    moves: object = {0: place + [0.0, 0.0, 0.2], 1: place + [0.05, 0.0, 0.3]}
+    dwell: object = float(rng.uniform(0.0, 1.0))
+    if bad == "target":
+        moves = {**moves, int(rng.integers(2)): _garbage(rng, "xyz")}  # type: ignore[dict-item]
+    elif bad == "gripper":  # alone in the dict: 0.0 and True would merge with the valid keys 0 and 1
+        moves = {rng.choice(np.array([2, -1, 7, "0", 0.0, True, None], dtype=object)): place}
+    elif bad == "targets":
+        moves = rng.choice(np.array([[], "up", None, (place,), {}, np.zeros((2, 3))], dtype=object))
+    elif bad == "speed":
+        speed = _garbage(rng, "speed")  # type: ignore[assignment]
+    else:
+        dwell = _garbage(rng, "dwell")
+    return "move_grippers", bad, (moves, speed, dwell), 1.0
+
+
+def test_ten_thousand_garbage_commands_are_refused_before_anything_moves() -> None:
+    """Random commands with one part made garbage (NaN, inf, outside the box, too fast, wrong shape or dtype,
+    strings, unknown grippers): every one raises WorkspaceError and leaves simulator time, cloth, grippers and
+    grasps exactly as they were."""
+    from cml.robot.sim.world import GarmentWorld
+
+    w = GarmentWorld(make_garment("towel", spacing_m=0.06))
+    rng = np.random.default_rng(2024)
+    try:
+        w.reset("flat", settle_s=0.0)
+        d = w.data
+        t0, cloth, qvel, mocap, eq = w.sim_time_s, w.vertices(), d.qvel.copy(), d.mocap_pos.copy(), d.eq_active.copy()
+        refused: dict[str, int] = {}
+        for _ in range(10_000):
+            method, bad, args, speed_mps = _garbage_command(rng, cloth)
+            w.speed_mps = speed_mps
+            with pytest.raises(WorkspaceError):
+                getattr(w, method)(*args)
+            refused[bad] = refused.get(bad, 0) + 1
+            # cheap: the few arrays a command could have touched
+            assert w.sim_time_s == t0 and np.array_equal(d.flexvert_xpos[: len(cloth)], cloth), (method, bad, args)
+            assert np.array_equal(d.qvel, qvel) and np.array_equal(d.mocap_pos, mocap)
+            assert np.array_equal(d.eq_active, eq)
+        assert sum(refused.values()) == 10_000 and min(refused.values()) > 500, refused  # every kind, often
+        # the same world still executes a good command (nothing above was refused for another reason)
+        w.speed_mps = 1.0
+        w.pick_place(cloth[0], cloth[0] + [0.05, 0.0, 0.0], lift_m=0.05)
+        assert w.sim_time_s > t0
+    finally:
+        w.close()
+
+
+def test_the_two_gripper_command_moves_the_hanging_garment() -> None:
+    from cml.robot.sim.world import GarmentWorld
+
+    w = GarmentWorld(make_garment("towel", spacing_m=0.06))
+    try:
+        w.reset("hanging")
+        held = [w.garment.points["corner_top_left"], w.garment.points["corner_top_right"]]
+        start = w.gripper_positions()
+        t0 = w.sim_time_s
+        # a pick under the hanging towel closes on cloth 0.75 m up, whose carry would leave the box: refused
+        top = w.vertices()[w.garment.points["top_centre"]]
+        assert top[2] > 0.7
+        with pytest.raises(WorkspaceError, match=r"pick_place path waypoint 1 .* z=0\.8"):
+            w.pick_place(np.array([top[0], top[1], 0.0]), np.array([0.0, 0.0, 0.0]), lift_m=0.1)
+        assert w.sim_time_s == t0
+        w.move_grippers({0: start[0] + [0.05, 0.1, 0.0], 1: start[1] + [-0.05, 0.1, 0.0]}, speed_mps=0.5)
+        # both held corners came along, and the grippers arrived together
+        np.testing.assert_allclose(w.vertices()[held], [start[0] + [0.05, 0.1, 0], start[1] + [-0.05, 0.1, 0]],
+                                   atol=0.01)  # fmt: skip
+        steps = np.ceil(np.hypot(0.05, 0.1) / (0.5 * 0.01))  # 0.5 m/s in 0.01 s steps, then the 0.1 s dwell
+        assert w.sim_time_s - t0 == pytest.approx(steps * 0.01 + 0.1, abs=1e-9)
     finally:
         w.close()

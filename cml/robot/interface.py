@@ -1,8 +1,9 @@
-"""The robot protocol shared by the simulator and the real-robot side, and the one safety check.
+"""The robot protocol shared by the simulator and the real-robot side, and the one motion check.
 
-Every command a robot executes goes through :meth:`Workspace.check_pick_place` first: a point outside the
-workspace box, a lift that leaves it, or a speed above the limit raises :class:`WorkspaceError` (a
-``ValueError``) that names the offending point *before anything moves*.
+Every motion command a robot executes (:meth:`Robot.pick_place`, :meth:`Robot.move_grippers`) goes through
+:class:`Workspace` first: a point outside the workspace box, a lift that leaves it, a speed above the limit, or
+anything that is not a well-formed command (NaN, inf, a string, a wrong shape or dtype) raises
+:class:`WorkspaceError` (a ``ValueError``) that names the offending argument *before anything moves*.
 
 Frames: world coordinates in metres, ``z`` up, the table top at ``z = 0``. Camera extrinsics map world to the
 OpenCV camera frame (``x`` right, ``y`` down, ``z`` forward); pixel coordinates have integer values at pixel
@@ -11,6 +12,8 @@ centres. The camera math (projection, back-projection onto the table, homographi
 
 from __future__ import annotations
 
+import reprlib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
@@ -72,27 +75,71 @@ class WorkspaceError(ValueError):
     """A command was refused by the safety check; nothing moved."""
 
 
+def _describe(value: object) -> str:
+    """A short description of a (possibly huge or odd) command argument for an error message."""
+    if isinstance(value, np.ndarray):
+        if value.size <= 6 and value.dtype.kind in "biuf":
+            return f"{value.tolist()} ({value.dtype})"
+        return f"an array of shape {value.shape} and dtype {value.dtype}"
+    return reprlib.repr(value)
+
+
+def _real(name: str, value: object) -> float:
+    """``value`` as a float, or :class:`WorkspaceError` unless it is one real number (bools, strings, arrays of
+    more than one element and complex numbers are refused; the value may still be NaN or inf)."""
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        value = value[()]
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise WorkspaceError(f"{name} must be a real number, got {_describe(value)}")
+    try:
+        return float(value)
+    except OverflowError as e:
+        raise WorkspaceError(f"{name} must be a real number, got {_describe(value)} (too large)") from e
+
+
+def _xyz(name: str, xyz: object) -> np.ndarray:
+    """``xyz`` as a (3,) float64 array of finite numbers, or :class:`WorkspaceError` naming ``name``."""
+    bad = WorkspaceError(f"{name} must be 3 finite numbers (x, y, z) in metres, got {_describe(xyz)}")
+    if isinstance(xyz, (str, bytes)) or xyz is None:
+        raise bad
+    try:
+        arr = np.asarray(xyz)
+    except (ValueError, TypeError, OverflowError) as e:  # ragged or unconvertible sequences
+        raise bad from e
+    if arr.shape != (3,) or arr.dtype.kind not in "iuf":
+        raise bad
+    p = arr.astype(np.float64)
+    if not np.all(np.isfinite(p)):
+        raise bad
+    return p
+
+
 @dataclass(frozen=True)
 class Workspace:
-    """The box the gripper may visit and the fastest it may move.
+    """The box the grippers may visit, the fastest they may move, the highest lift and the longest hold: the one
+    place that validates every motion command (pick-and-place, gripper moves, lifts) before anything moves.
+
+    The box is convex, so a straight move between two points inside it stays inside: a path is checked through its
+    waypoints (and the start it leaves from).
 
     Attributes:
         min_xyz_m: (x, y, z) lower corner, metres.
         max_xyz_m: (x, y, z) upper corner, metres.
         max_speed_mps: the fastest allowed Cartesian gripper speed.
         max_lift_m: the highest allowed lift above the pick/place points.
+        max_dwell_s: the longest a gripper move may hold still at its end.
     """
 
     min_xyz_m: tuple[float, float, float] = (-0.6, -0.6, 0.0)
     max_xyz_m: tuple[float, float, float] = (0.6, 0.6, 0.8)
     max_speed_mps: float = 1.0
     max_lift_m: float = 0.5
+    max_dwell_s: float = 10.0
 
-    def check_point(self, name: str, xyz: np.ndarray | tuple[float, ...]) -> np.ndarray:
-        """Return ``xyz`` as a (3,) float64 array, or raise :class:`WorkspaceError` naming ``name`` and the axis."""
-        p = np.asarray(xyz, np.float64).reshape(-1)
-        if p.shape != (3,) or not np.all(np.isfinite(p)):
-            raise WorkspaceError(f"{name} must be 3 finite numbers (x, y, z) in metres, got {np.asarray(xyz).tolist()}")
+    def check_point(self, name: str, xyz: object) -> np.ndarray:
+        """Return ``xyz`` as a (3,) float64 array, or raise :class:`WorkspaceError` naming ``name`` and the axis
+        (also for anything that is not 3 finite real numbers: strings, bools, complex, other shapes)."""
+        p = _xyz(name, xyz)
         for axis, value, lo, hi in zip("xyz", p, self.min_xyz_m, self.max_xyz_m, strict=True):
             if value < lo or value > hi:
                 raise WorkspaceError(
@@ -101,11 +148,46 @@ class Workspace:
                 )
         return p
 
+    def check_speed(self, speed_mps: object) -> float:
+        """Return the speed as a float in ``(0, max_speed_mps]``, or raise :class:`WorkspaceError`."""
+        v = _real("speed_mps", speed_mps)
+        if not np.isfinite(v) or v <= 0 or v > self.max_speed_mps:
+            raise WorkspaceError(f"speed {v} m/s outside (0, {self.max_speed_mps}] m/s")
+        return v
+
+    def check_lift(self, lift_m: object) -> float:
+        """Return the lift as a float in ``[0, max_lift_m]``, or raise :class:`WorkspaceError`."""
+        v = _real("lift_m", lift_m)
+        if not np.isfinite(v) or v < 0 or v > self.max_lift_m:
+            raise WorkspaceError(f"lift_m={v} outside [0, {self.max_lift_m}] m")
+        return v
+
+    def check_path(self, name: str, waypoints_xyz: object, speed_mps: object) -> np.ndarray:
+        """A straight-line path through ``waypoints_xyz`` (N, 3) metres at ``speed_mps``: every waypoint inside the
+        box (so every segment is) and the speed in range.
+
+        Returns:
+            (N, 3) float64 waypoints.
+
+        Raises:
+            WorkspaceError: naming ``name``, the waypoint and the axis, or the speed.
+        """
+        if isinstance(waypoints_xyz, (str, bytes)):
+            raise WorkspaceError(f"{name} must be (N, 3) waypoints in metres, got {_describe(waypoints_xyz)}")
+        try:
+            arr = np.asarray(waypoints_xyz)
+        except (ValueError, TypeError, OverflowError) as e:
+            raise WorkspaceError(f"{name} must be (N, 3) waypoints in metres, got {_describe(waypoints_xyz)}") from e
+        if arr.ndim != 2 or arr.shape[1] != 3 or len(arr) == 0:
+            raise WorkspaceError(f"{name} must be (N, 3) waypoints in metres, got {_describe(waypoints_xyz)}")
+        out = np.stack([self.check_point(f"{name} waypoint {i}", p) for i, p in enumerate(arr)])
+        self.check_speed(speed_mps)
+        return out
+
     def check_pick_place(
-        self, pick_xyz: np.ndarray | tuple[float, ...], place_xyz: np.ndarray | tuple[float, ...], lift_m: float,
-        speed_mps: float,
+        self, pick_xyz: object, place_xyz: object, lift_m: object, speed_mps: object
     ) -> tuple[np.ndarray, np.ndarray]:
-        """The one safety check for a pick-and-place: every waypoint inside the box, lift and speed in range.
+        """The safety check of a pick-and-place: every waypoint inside the box, lift and speed in range.
 
         Args:
             pick_xyz: (3,) metres.
@@ -121,14 +203,49 @@ class Workspace:
         """
         pick = self.check_point("pick_xyz", pick_xyz)
         place = self.check_point("place_xyz", place_xyz)
-        if not np.isfinite(lift_m) or lift_m < 0 or lift_m > self.max_lift_m:
-            raise WorkspaceError(f"lift_m={lift_m} outside [0, {self.max_lift_m}] m")
-        if not np.isfinite(speed_mps) or speed_mps <= 0 or speed_mps > self.max_speed_mps:
-            raise WorkspaceError(f"speed {speed_mps} m/s outside (0, {self.max_speed_mps}] m/s")
-        carry_z = max(pick[2], place[2]) + lift_m
+        lift = self.check_lift(lift_m)
+        self.check_speed(speed_mps)
+        carry_z = max(pick[2], place[2]) + lift
         self.check_point("lifted pick waypoint", (pick[0], pick[1], carry_z))
         self.check_point("lifted place waypoint", (place[0], place[1], carry_z))
         return pick, place
+
+    def check_gripper_moves(
+        self, targets_xyz: object, current_xyz: Mapping[int, np.ndarray], speed_mps: object, dwell_s: object = 0.0
+    ) -> dict[int, np.ndarray]:
+        """The safety check of a gripper move (one or both grippers, straight lines, arriving together).
+
+        Args:
+            targets_xyz: ``{gripper index: (3,) metres}``, a non-empty mapping.
+            current_xyz: ``{gripper index: (3,) metres}`` where every gripper of the robot is now (the keys are the
+                robot's grippers).
+            speed_mps: the commanded gripper speed.
+            dwell_s: how long the grippers hold still at the targets, in ``[0, max_dwell_s]``.
+
+        Returns:
+            ``{gripper: target (3,) float64}``.
+
+        Raises:
+            WorkspaceError: for a gripper the robot does not have, a start or target outside the box, a speed or
+                dwell out of range, or anything that is not such a mapping.
+        """
+        if not isinstance(targets_xyz, Mapping) or not targets_xyz:
+            raise WorkspaceError(
+                f"targets_xyz must map gripper indices {sorted(current_xyz)} to (x, y, z) metres, got "
+                f"{_describe(targets_xyz)}"
+            )
+        out: dict[int, np.ndarray] = {}
+        for g, target in targets_xyz.items():
+            if isinstance(g, (bool, np.bool_)) or not isinstance(g, (int, np.integer)) or int(g) not in current_xyz:
+                raise WorkspaceError(f"gripper {_describe(g)} is not one of the robot's grippers {sorted(current_xyz)}")
+            out[int(g)] = self.check_point(f"gripper {int(g)} target", target)
+        for g in out:
+            self.check_point(f"gripper {g} start", current_xyz[g])
+        self.check_speed(speed_mps)
+        dwell = _real("dwell_s", dwell_s)
+        if not np.isfinite(dwell) or dwell < 0 or dwell > self.max_dwell_s:
+            raise WorkspaceError(f"dwell_s={dwell} outside [0, {self.max_dwell_s}] s")
+        return out
 
 
 @runtime_checkable
@@ -145,6 +262,15 @@ class Robot(Protocol):
         """Grasp the cloth at ``pick_xyz``, carry it ``lift_m`` above, lay it down at ``place_xyz``.
 
         Implementations call :meth:`Workspace.check_pick_place` before moving.
+        """
+        ...
+
+    def move_grippers(self, targets_xyz: Mapping[int, np.ndarray], speed_mps: float) -> None:
+        """The two-gripper command: move grippers (``{index: (3,) metres}``, one or both) in straight lines so
+        that they arrive together, carrying whatever they hold (a garment held up by both grippers, as in the
+        ``hanging`` scene, moves with them).
+
+        Implementations call :meth:`Workspace.check_gripper_moves` before moving.
         """
         ...
 

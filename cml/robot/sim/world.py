@@ -6,6 +6,7 @@ thread and seeded ``numpy`` generators give bitwise-identical vertex positions a
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import mujoco
@@ -54,7 +55,8 @@ class GarmentWorld:
         physics: cloth and solver settings (defaults: :class:`PhysicsConfig`).
         appearance: colours, textures, light, camera jitter (defaults: :class:`Appearance`).
         cameras: camera specs (names ``top``, ``oblique``, ``front`` by default).
-        workspace: the safety limits every pick-and-place is checked against (default: :class:`Workspace`).
+        workspace: the safety limits every motion command (:meth:`pick_place`, :meth:`move_grippers`) is checked
+            against (default: :class:`Workspace`).
         speed_mps: gripper speed of :meth:`pick_place`.
         grasp_radius_m: how far (in x, y) from the pick point a cloth vertex may be to be grasped.
     """
@@ -152,14 +154,25 @@ class GarmentWorld:
         for g in range(NUM_GRIPPERS) if gripper is None else (gripper,):
             self.data.eq_active[self._eq[g]] = 0
 
-    def move_grippers(self, targets: dict[int, np.ndarray], speed_mps: float, dwell_s: float = 0.1) -> int:
-        """Move grippers in straight lines to ``targets`` at ``speed_mps`` (all arrive together), stepping physics,
-        then hold still for ``dwell_s`` (the soft grasp constraint trails a moving gripper by about
-        ``2 * speed * 0.02 s``; the dwell lets the cloth catch up).
+    def gripper_positions(self) -> dict[int, np.ndarray]:
+        """``{gripper: (3,) metres}`` where each gripper is now (copies)."""
+        return {g: np.array(self.data.mocap_pos[self._mocap[g]]) for g in range(NUM_GRIPPERS)}
 
-        Returns:
-            The number of steps taken.
+    def move_grippers(self, targets_xyz: Mapping[int, np.ndarray], speed_mps: float, dwell_s: float = 0.1) -> None:
+        """The two-gripper command (:meth:`cml.robot.interface.Robot.move_grippers`): move grippers in straight lines
+        to ``targets_xyz`` (``{gripper: (3,) metres}``) at ``speed_mps``, all arriving together and carrying what
+        they hold, stepping physics, then hold still for ``dwell_s`` (the soft grasp constraint trails a moving
+        gripper by about ``2 * speed * 0.02 s``; the dwell lets the cloth catch up).
+
+        Raises:
+            WorkspaceError: from :meth:`Workspace.check_gripper_moves`, before anything moves.
         """
+        targets = self.workspace.check_gripper_moves(targets_xyz, self.gripper_positions(), speed_mps, dwell_s)
+        self._move_grippers(targets, float(speed_mps), float(dwell_s))
+
+    def _move_grippers(self, targets: dict[int, np.ndarray], speed_mps: float, dwell_s: float = 0.1) -> int:
+        """Unchecked :meth:`move_grippers` for commands already checked (:meth:`pick_place`) and for staging initial
+        states (:meth:`crumple`). Returns the number of steps taken."""
         d = self.data
         start = {g: np.array(d.mocap_pos[self._mocap[g]]) for g in targets}
         dist = max(float(np.linalg.norm(targets[g] - start[g])) for g in targets)
@@ -195,7 +208,8 @@ class GarmentWorld:
     def pick_place(self, pick_xyz: np.ndarray, place_xyz: np.ndarray, lift_m: float = 0.1) -> None:
         """Grasp the top layer at ``pick_xyz``, lift by ``lift_m``, carry, lay down at ``place_xyz``, release.
 
-        The command passes :meth:`Workspace.check_pick_place` and the grasp check before the simulator moves.
+        The command passes :meth:`Workspace.check_pick_place`, the grasp check and :meth:`Workspace.check_path` of
+        the path the gripper will fly from the grasped vertex before the simulator moves.
         Both grippers open first (a garment held in ``hanging`` falls before the pick).
         The grasped point is laid at ``place_xyz`` (its height clamped to the cloth's rest height on the table).
         The result is in :attr:`last_pick`.
@@ -206,13 +220,21 @@ class GarmentWorld:
         """
         pick, place = self.workspace.check_pick_place(pick_xyz, place_xyz, lift_m, self.speed_mps)
         vertex = self.grasp_vertex(pick)
+        # The gripper closes on the vertex where it is, which may lie above pick_xyz (a fold, a hanging garment):
+        # the path actually flown is checked too, still before anything moves.
+        start = np.array(self.data.flexvert_xpos[vertex])
+        carry_z = max(start[2], place[2]) + float(lift_m)
+        path = self.workspace.check_path(
+            "pick_place path",
+            [start, (start[0], start[1], carry_z), (place[0], place[1], carry_z),
+             (place[0], place[1], max(place[2], self._rest_z))],
+            self.speed_mps,
+        )  # fmt: skip
         self.release()
         self.grasp(0, vertex)
-        start = np.array(self.data.mocap_pos[self._mocap[0]])
-        carry_z = max(start[2], place[2]) + lift_m
-        steps = self.move_grippers({0: np.array([start[0], start[1], carry_z])}, self.speed_mps, dwell_s=0.0)
-        steps += self.move_grippers({0: np.array([place[0], place[1], carry_z])}, self.speed_mps, dwell_s=0.0)
-        steps += self.move_grippers({0: np.array([place[0], place[1], max(place[2], self._rest_z)])}, self.speed_mps)
+        steps = self._move_grippers({0: path[1]}, self.speed_mps, dwell_s=0.0)
+        steps += self._move_grippers({0: path[2]}, self.speed_mps, dwell_s=0.0)
+        steps += self._move_grippers({0: path[3]}, self.speed_mps)
         self.release(0)
         settle = int(round(0.1 / self.physics.timestep_s))
         self.step(settle)
@@ -264,15 +286,20 @@ class GarmentWorld:
             self.grasp(0, vertex)
             p = np.array(self.data.mocap_pos[self._mocap[0]])
             up = np.array([p[0] * 0.5, p[1] * 0.5, rng.uniform(0.25, 0.45)])
-            self.move_grippers({0: up}, 1.0)
+            self._move_grippers({0: up}, 1.0)
             over = up + np.array([*rng.uniform(-0.12, 0.12, size=2), 0.0])
-            self.move_grippers({0: over}, 1.0)
+            self._move_grippers({0: over}, 1.0)
             self.release(0)
             self.step(int(round(1.0 / dt)))
 
     def hang(self, settle_s: float = 0.8) -> None:
         """Hold the garment up in the vertical plane ``y = 0`` by two points (shoulders / waist corners / top
-        corners), front towards ``-y``, and let it hang for ``settle_s``; both grippers stay closed."""
+        corners), front towards ``-y``, and let it hang for ``settle_s``; both grippers stay closed.
+
+        This stages the scene (the cloth is placed and the grippers close where it is, as :meth:`reset` does for
+        every state); from here the two-gripper command :meth:`move_grippers` moves the held garment. A garment
+        longer than about 0.68 m hangs with its held points above the default workspace box (``z <= 0.8 m``), so
+        the motion check refuses to move it until the box allows that height."""
         g = self.garment
         if g.category_type == CATEGORY_TYPE_UPPER:
             names = ("shoulder_left", "shoulder_right")
