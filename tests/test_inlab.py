@@ -1,4 +1,4 @@
-"""In-Lab CSV reader: the 20 real rows, the left/right convention, and bad rows."""
+"""In-Lab CSV: the column list and row writer, the reader on the 20 real rows, the left/right convention, bad rows."""
 
 from __future__ import annotations
 
@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 
 from cml.data.errors import DataError, ProblemReport
-from cml.data.inlab import read_inlab
+from cml.data.inlab import CSV_COLUMNS, NUM_ATTRIBUTES, csv_row, read_inlab, write_inlab_csv
 from cml.data.schema import load_sample
-from cml.data.tables import FLIP_INDICES
+from cml.data.tables import FLIP_INDICES, NO_CATEGORY, category_index
+from tests.conftest import write_image
 
-pytestmark = pytest.mark.data
 
-
+@pytest.mark.data
 def test_all_real_rows_parse_into_the_schema(inlab_csv: Path) -> None:
     report = ProblemReport()
     anns = read_inlab(inlab_csv, left_right="wearer", report=report)
@@ -38,6 +38,7 @@ def test_all_real_rows_parse_into_the_schema(inlab_csv: Path) -> None:
     assert all(list(a.visible) == [0, 0, 0, 0, 1, 1, 1, 1] for a in jeans)
 
 
+@pytest.mark.data
 def test_wearer_convention_is_swapped_to_image_left(inlab_csv: Path) -> None:
     as_image = read_inlab(inlab_csv, left_right="image")
     as_wearer = read_inlab(inlab_csv, left_right="wearer")
@@ -63,6 +64,7 @@ def _copy_with_rows(src: Path, dst: Path, edit) -> Path:
     return dst / "info.csv"
 
 
+@pytest.mark.data
 def test_bad_rows_name_file_and_line(inlab_csv: Path, tmp_path: Path) -> None:
     def edit(rows: list[dict]) -> None:
         rows[3]["lm_lc_x"] = "nan"  # a Tee: the collar is in the picture
@@ -82,9 +84,52 @@ def test_bad_rows_name_file_and_line(inlab_csv: Path, tmp_path: Path) -> None:
     assert "info.csv:8: empty or missing value in column x_2" in text
 
 
+@pytest.mark.data
 def test_images_in_the_csv_folder_are_found(inlab_csv: Path, tmp_path: Path) -> None:
     (tmp_path / "flat").mkdir()
     for p in (inlab_csv.parent / "images").iterdir():
         shutil.copy(p, tmp_path / "flat" / p.name)
     shutil.copy(inlab_csv, tmp_path / "flat" / "info.csv")
     assert len(read_inlab(tmp_path / "flat", left_right="wearer")) == 20
+
+
+# ------------------------------------------------------------------------------------------ columns and writer
+@pytest.mark.data
+def test_columns_match_the_inlab_csv(inlab_csv: Path) -> None:
+    with inlab_csv.open() as f:
+        assert next(csv.reader(f)) == CSV_COLUMNS
+
+
+def test_written_rows_read_back_as_written(tmp_path: Path) -> None:
+    write_image(tmp_path / "images" / "a.jpg", 64, 48)
+    write_image(tmp_path / "images" / "b.png", 64, 48)
+    lms = np.array([[10.25, 5.5], [30.75, 5.5], [0, 0], [0, 0], [0, 0], [0, 0], [12.0, 40.125], [33.0, 41.0]])
+    vis = np.array([1, 1, 0, 0, 0, 0, 0, 1])
+    inpic = np.array([1, 1, 0, 0, 0, 0, 1, 1])  # left hem in the picture but hidden: coordinates kept
+    attrs = np.zeros(NUM_ATTRIBUTES, int)
+    attrs[[3, 999]] = 1
+    tee = category_index("Tee")
+    rows = [csv_row("a.jpg", (2, 1.5, 60, 47), "val", tee, 0, lms, vis, inpic, attrs),
+            csv_row("b.png", [0.0, 0.0, 64.0, 48.0], "train", NO_CATEGORY, 2, np.zeros((8, 2)), np.zeros(8),
+                    np.zeros(8))]  # fmt: skip
+    assert rows[0][:9] == ["a.jpg", "2.0", "1.5", "60.0", "47.0", "val", f"{tee}.0", "Tee", "0.0"]
+    assert rows[1][6:9] == ["-1.0", "none", "2.0"]
+    path = write_inlab_csv(tmp_path / "info.csv", rows)
+    assert [p.name for p in tmp_path.iterdir() if p.is_file()] == ["info.csv"]  # no temporary file left
+    a, b = read_inlab(path, left_right="image")
+    np.testing.assert_allclose(a.landmarks, np.round(lms, 2), atol=1e-5)
+    assert a.visible.tolist() == vis.tolist() and a.in_picture.tolist() == inpic.tolist()
+    assert a.bbox.tolist() == [2.0, 1.5, 60.0, 47.0] and a.category == tee and a.split == "val"
+    assert a.attributes is not None and np.flatnonzero(a.attributes).tolist() == [3, 999]
+    assert b.category == NO_CATEGORY and b.split == "train" and not b.visible.any()
+
+
+def test_the_writer_refuses_malformed_rows(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match=r"landmarks_px must be \(8, 2\)"):
+        csv_row("a.jpg", (0, 0, 1, 1), "train", 0, 0, np.zeros((7, 2)), np.zeros(8), np.zeros(8))
+    with pytest.raises(ValueError, match="attributes must have 1000 entries"):
+        csv_row("a.jpg", (0, 0, 1, 1), "train", 0, 0, np.zeros((8, 2)), np.zeros(8), np.zeros(8), np.zeros(5))
+    good = csv_row("a.jpg", (0, 0, 1, 1), "train", 0, 0, np.zeros((8, 2)), np.zeros(8), np.zeros(8))
+    with pytest.raises(ValueError, match=r"info.csv: row 1 has 10 fields, the In-Lab header 1041"):
+        write_inlab_csv(tmp_path / "info.csv", [good, good[:10]])
+    assert not list(tmp_path.iterdir())  # neither a half file nor a temporary one

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cml.paths import shared_data_root
-from cml.robot.sim.synth import CSV_COLUMNS, SynthConfig, generate, main
+from cml.data.inlab import CSV_COLUMNS
+from cml.robot.sim.synth import SynthConfig, generate, main
 
 
 def _config(out: Path, **kw: object) -> SynthConfig:
@@ -20,19 +20,12 @@ def _config(out: Path, **kw: object) -> SynthConfig:
     return SynthConfig(**base)  # type: ignore[arg-type]
 
 
-def test_columns_match_the_inlab_csv() -> None:
-    header = shared_data_root() / "inlab-dev" / "info.csv"
-    if not header.is_file():
-        pytest.skip(f"{header} absent (set CML_SHARED_DATA)")
-    with header.open() as f:
-        assert next(csv.reader(f)) == CSV_COLUMNS
-
-
 def test_dataset_is_readable_deterministic_and_resumable(tmp_path: Path) -> None:
     a = tmp_path / "a"
     manifest = generate(_config(a))
     assert manifest["left_right"] == "image" and manifest["count"] == 3 and manifest["generated_now"] == 3
     rows = list(csv.DictReader((a / "info.csv").open()))
+    assert next(csv.reader((a / "info.csv").open())) == CSV_COLUMNS  # the In-Lab header, from cml.data.inlab
     assert [r["image_name"] for r in rows] == ["000000.jpg", "000001.jpg", "000002.jpg"]
     for r in rows:
         rec = json.loads((a / "gt" / (Path(r["image_name"]).stem + ".json")).read_text())

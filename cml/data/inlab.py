@@ -1,6 +1,7 @@
 """Reader for In-Lab style CSV annotations (``info.csv``), the format of the In-Lab robot set and of ``cml-synth``.
 
-Columns: ``image_name, x_1, y_1, x_2, y_2`` (bbox px), ``evaluation_status``, ``category_label`` (0-based
+Columns (:data:`CSV_COLUMNS`, the one list of them; :func:`csv_row` and :func:`write_inlab_csv` write them):
+``image_name, x_1, y_1, x_2, y_2`` (bbox px), ``evaluation_status``, ``category_label`` (0-based
 DeepFashion-50 index written as a float; -1 for no category), ``category_name``, ``category_type``,
 ``lm_{lc,rc,ls,rs,lw,rw,lh,rh}_{x,y}``, ``lm_*_vis``, ``lm_*_in_pic``, ``attr_0..attr_999``. Images are looked up in
 ``images/`` beside the CSV, then in the CSV's own folder. Optional ``depth/<stem>.png`` (uint16 mm) and
@@ -16,6 +17,8 @@ from __future__ import annotations
 
 import csv
 import math
+import os
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Literal
 
@@ -23,12 +26,94 @@ import numpy as np
 
 from cml.data.errors import DataError, OnError, ProblemReport, raise_or_record
 from cml.data.schema import Annotation, check_annotation, empty_landmarks
-from cml.data.tables import FLIP_INDICES, LANDMARK_KEYS, NO_CATEGORY, category_index
+from cml.data.tables import FLIP_INDICES, LANDMARK_KEYS, NO_CATEGORY, category_index, category_name
 
 LeftRight = Literal["wearer", "image"]
-REQUIRED = ["image_name", "x_1", "y_1", "x_2", "y_2", "category_label"] + [
+#: Attribute columns ``attr_0 .. attr_999`` (DeepFashion's 1000 attributes).
+NUM_ATTRIBUTES = 1000
+BBOX_COLUMNS: tuple[str, ...] = ("x_1", "y_1", "x_2", "y_2")
+#: The In-Lab header, in order (the published set's ``info.csv``, and what ``cml-synth`` writes).
+CSV_COLUMNS: list[str] = (
+    ["image_name", *BBOX_COLUMNS, "evaluation_status", "category_label", "category_name", "category_type"]
+    + [f"lm_{k}_{c}" for k in LANDMARK_KEYS for c in "xy"]
+    + [f"lm_{k}_vis" for k in LANDMARK_KEYS]
+    + [f"lm_{k}_in_pic" for k in LANDMARK_KEYS]
+    + [f"attr_{i}" for i in range(NUM_ATTRIBUTES)]
+)
+#: The columns :func:`read_inlab` cannot do without.
+REQUIRED = ["image_name", *BBOX_COLUMNS, "category_label"] + [
     f"lm_{k}_{c}" for k in LANDMARK_KEYS for c in ("x", "y", "vis")
 ]
+
+
+def csv_row(
+    image_name: str,
+    bbox_px: Sequence[float],
+    split: str,
+    category: int,
+    category_type: int,
+    landmarks_px: np.ndarray,
+    visible: np.ndarray,
+    in_picture: np.ndarray,
+    attributes: np.ndarray | None = None,
+) -> list[str]:
+    """One row of an In-Lab CSV, as strings in :data:`CSV_COLUMNS` order.
+
+    Args:
+        image_name: file name under ``images/``.
+        bbox_px: ``(x1, y1, x2, y2)`` edge coordinates, written with one decimal.
+        split: ``evaluation_status`` (``train``, ``val``, ``test``).
+        category: 0-based DeepFashion-50 index or :data:`~cml.data.tables.NO_CATEGORY`; its name is looked up.
+        category_type: 0 upper body, 1 lower body, 2 other.
+        landmarks_px: (8, 2) ``(x, y)`` pixels in :data:`~cml.data.tables.LANDMARK_KEYS` order, two decimals
+            (written as given: a writer that wants absent landmarks at 0, 0 zeroes them first).
+        visible: (8,) 0/1.
+        in_picture: (8,) 0/1.
+        attributes: (NUM_ATTRIBUTES,) 0/1, or ``None`` for all 0.
+
+    Raises:
+        ValueError: for arrays of the wrong length.
+    """
+    px = np.asarray(landmarks_px, np.float64)
+    vis, inpic = np.asarray(visible).reshape(-1), np.asarray(in_picture).reshape(-1)
+    bbox = [float(b) for b in bbox_px]
+    k = len(LANDMARK_KEYS)
+    if px.shape != (k, 2) or vis.shape != (k,) or inpic.shape != (k,) or len(bbox) != 4:
+        raise ValueError(
+            f"csv_row: landmarks_px must be (8, 2), visible and in_picture (8,), bbox_px 4 numbers; got "
+            f"{px.shape}, {vis.shape}, {inpic.shape}, {len(bbox)}"
+        )
+    if attributes is None:
+        attrs = ["0.0"] * NUM_ATTRIBUTES
+    else:
+        attrs = [f"{float(a):.1f}" for a in np.asarray(attributes).reshape(-1)]
+        if len(attrs) != NUM_ATTRIBUTES:
+            raise ValueError(f"csv_row: attributes must have {NUM_ATTRIBUTES} entries, got {len(attrs)}")
+    row = [str(image_name), *(f"{b:.1f}" for b in bbox), str(split), f"{float(category):.1f}"]
+    row += [category_name(int(category)), f"{float(category_type):.1f}"]
+    row += [f"{px[i, c]:.2f}" for i in range(k) for c in range(2)]
+    row += [f"{float(v):.1f}" for v in vis] + [f"{float(v):.1f}" for v in inpic]
+    return row + attrs
+
+
+def write_inlab_csv(path: str | Path, rows: Iterable[Sequence[str]]) -> Path:
+    """Write the :data:`CSV_COLUMNS` header and ``rows`` (from :func:`csv_row`) to ``path`` atomically (a
+    temporary file beside it, then a rename): a reader never sees half a file."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        with tmp.open("w", newline="", encoding="utf-8") as f:
+            w = csv.writer(f)
+            w.writerow(CSV_COLUMNS)
+            for i, row in enumerate(rows):
+                if len(row) != len(CSV_COLUMNS):
+                    raise ValueError(f"{path}: row {i} has {len(row)} fields, the In-Lab header {len(CSV_COLUMNS)}")
+                w.writerow(row)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    os.replace(tmp, path)
+    return path
 
 
 def read_inlab(

@@ -27,7 +27,6 @@ Modes:
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import multiprocessing as mp
 import os
@@ -38,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cml.data.tables import LANDMARK_KEYS, NUM_LANDMARKS, category_name
+from cml.data import inlab
 from cml.robot.sim.garments import DEFAULT_PARAMS, GARMENT_TYPES, make_garment
 from cml.robot.sim.scene import DEFAULT_CAMERAS, sample_appearance
 from cml.robot.sim.states import GEOMETRIC_STATES, apply_folds, jitter_fold, random_folds, state_folds
@@ -49,15 +48,6 @@ CAMERAS = ("top", "oblique")
 SPLITS = ("train",) * 8 + ("val", "test")
 #: Share of ``physical`` samples that hang from the two grippers (the In-Lab scene, seen by the ``front`` camera).
 HANGING_FRACTION = 0.3
-
-CSV_COLUMNS: list[str] = (
-    ["image_name", "x_1", "y_1", "x_2", "y_2", "evaluation_status", "category_label", "category_name", "category_type"]
-    + [f"lm_{k}_{c}" for k in LANDMARK_KEYS for c in "xy"]
-    + [f"lm_{k}_vis" for k in LANDMARK_KEYS]
-    + [f"lm_{k}_in_pic" for k in LANDMARK_KEYS]
-    + [f"attr_{i}" for i in range(1000)]
-)
-
 
 @dataclass(frozen=True)
 class SynthConfig:
@@ -234,32 +224,26 @@ def _atomic_image(path: Path, image: np.ndarray, params: list[int]) -> None:
 
 
 def csv_row(record: dict[str, object]) -> list[str]:
-    """One ``info.csv`` row (strings, :data:`CSV_COLUMNS` order) from a ground-truth record."""
+    """One ``info.csv`` row (:func:`cml.data.inlab.csv_row`) from a ground-truth record; landmarks that are hidden
+    or absent are written as ``0, 0``."""
     px = np.asarray(record["landmarks_px"], np.float64)
     vis = np.asarray(record["landmarks_visible"], np.int64)
     inpic = np.asarray(record["landmarks_in_picture"], np.int64)
-    px = np.where(vis[:, None] > 0, px, 0.0)
-    cat = int(record["category"])  # type: ignore[call-overload]
-    bbox = [float(b) for b in record["bbox"]]  # type: ignore[attr-defined]
-    row = [str(record["image_name"]), *(f"{b:.1f}" for b in bbox), str(record["split"]), f"{float(cat):.1f}"]
-    row += [category_name(cat), f"{float(record['category_type']):.1f}"]  # type: ignore[arg-type]
-    row += [f"{px[k, c]:.2f}" for k in range(NUM_LANDMARKS) for c in range(2)]
-    row += [f"{float(v):.1f}" for v in vis] + [f"{float(v):.1f}" for v in inpic]
-    row += ["0.0"] * 1000
-    return row
+    return inlab.csv_row(
+        image_name=str(record["image_name"]),
+        bbox_px=record["bbox"],  # type: ignore[arg-type]
+        split=str(record["split"]),
+        category=int(record["category"]),  # type: ignore[call-overload]
+        category_type=int(record["category_type"]),  # type: ignore[call-overload]
+        landmarks_px=np.where(vis[:, None] > 0, px, 0.0),
+        visible=vis,
+        in_picture=inpic,
+    )
 
 
 def write_info_csv(out_dir: Path, records: Sequence[dict[str, object]]) -> Path:
-    """Write ``info.csv`` atomically (temporary file, then rename)."""
-    path = out_dir / "info.csv"
-    tmp = out_dir / "info.csv.tmp"
-    with tmp.open("w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(CSV_COLUMNS)
-        for r in records:
-            w.writerow(csv_row(r))
-    os.replace(tmp, path)
-    return path
+    """Write ``info.csv`` atomically (:func:`cml.data.inlab.write_inlab_csv`)."""
+    return inlab.write_inlab_csv(out_dir / "info.csv", (csv_row(r) for r in records))
 
 
 def _work(args: tuple[SynthConfig, int]) -> int:
