@@ -7,11 +7,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
+from cml.errors import UserError
+
 OnError = Literal["raise", "skip"]
 
 
-class DataError(ValueError):
-    """A bad sample or annotation, with the file (and line) it came from.
+class DataError(UserError):
+    """A bad sample or annotation, with the file (and line) it came from (a :class:`~cml.errors.UserError`).
 
     Args:
         path: the offending file.
