@@ -12,6 +12,7 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -74,7 +75,9 @@ class OnnxLandmarkDetector:
         intra_op_threads: onnxruntime intra-op threads (0 = onnxruntime's default).
 
     Raises:
-        ValueError: naming the file when it is missing or lacks the ``cml.*`` contract metadata.
+        ValueError: naming the file and the problem: missing, empty, not loadable by onnxruntime (random bytes, a
+            missing external ``.data`` file), ``cml.*`` contract metadata absent or malformed, or a graph that
+            disagrees with it (input shape, output names, landmark or category counts).
     """
 
     def __init__(
@@ -82,31 +85,87 @@ class OnnxLandmarkDetector:
     ) -> None:
         self.path = Path(path)
         if not self.path.is_file():
-            raise ValueError(f"{self.path}: ONNX model not found")
+            raise ValueError(f"{self.path}: ONNX model not found (no such file)")
+        if self.path.stat().st_size == 0:
+            raise ValueError(f"{self.path}: ONNX model file is empty (0 bytes)")
         options = ort.SessionOptions()
         options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
         if intra_op_threads:
             options.intra_op_num_threads = int(intra_op_threads)
-        self.session = ort.InferenceSession(
-            str(self.path), sess_options=options, providers=providers or ["CPUExecutionProvider"]
-        )
+        try:
+            self.session = ort.InferenceSession(
+                str(self.path), sess_options=options, providers=providers or ["CPUExecutionProvider"]
+            )
+        except Exception as e:  # onnxruntime raises its own exception types (InvalidProtobuf, InvalidArgument, ...)
+            raise ValueError(f"{self.path}: onnxruntime cannot load it as an ONNX model: {e}") from e
         meta = dict(self.session.get_modelmeta().custom_metadata_map)
         missing = [k for k in REQUIRED_KEYS if k not in meta]
         if missing:
             raise ValueError(f"{self.path}: not a cml export, metadata lacks {missing} (re-export with cml-export)")
         self.metadata = meta
-        self.input_size = int(meta["cml.input_size"])
-        self.mean = np.asarray(json.loads(meta["cml.mean"]), np.float32)
-        self.std = np.asarray(json.loads(meta["cml.std"]), np.float32)
-        self.landmark_names: tuple[str, ...] = tuple(json.loads(meta["cml.landmark_names"]))
-        self.category_names: tuple[str, ...] = tuple(json.loads(meta["cml.category_names"]))
-        self.output_names: list[str] = list(json.loads(meta["cml.outputs"]))
+        self.input_size = int(self._meta_json("cml.input_size", int))
+        if self.input_size <= 0:
+            raise ValueError(f"{self.path}: metadata cml.input_size={self.input_size} must be positive")
+        self.mean = self._meta_vector("cml.mean")
+        self.std = self._meta_vector("cml.std")
+        if not np.all(self.std > 0):
+            raise ValueError(f"{self.path}: metadata cml.std={self.std.tolist()} must be positive")
+        self.landmark_names: tuple[str, ...] = tuple(self._meta_json("cml.landmark_names", list))
+        self.category_names: tuple[str, ...] = tuple(self._meta_json("cml.category_names", list))
+        self.output_names: list[str] = list(self._meta_json("cml.outputs", list))
         self.input_name = self.session.get_inputs()[0].name
+        self._check_graph()
         self.model_name = meta.get("cml.model_name", "")
         size = (self.input_size, self.input_size)
         # The training sigma sets the covariance window (3 sigma), so uncertainties match the evaluation's.
         self.heatmap_sigma = float(meta.get("cml.heatmap_sigma", 2.0))
         self.codec = HeatmapCodec(input_size=size, heatmap_size=size, sigma=self.heatmap_sigma)
+
+    def _meta_json(self, key: str, kind: type) -> Any:
+        """The JSON value of metadata ``key``, which must be a ``kind``; ``ValueError`` naming file and key."""
+        raw = self.metadata[key]
+        try:
+            value = json.loads(raw)
+        except json.JSONDecodeError as e:
+            raise ValueError(f"{self.path}: metadata {key}={raw!r} is not valid JSON") from e
+        if not isinstance(value, kind) or isinstance(value, bool):
+            raise ValueError(f"{self.path}: metadata {key}={raw!r} must be a JSON {kind.__name__}")
+        return value
+
+    def _meta_vector(self, key: str) -> np.ndarray:
+        """A per-channel (3,) float32 from metadata ``key`` (``cml.mean``, ``cml.std``)."""
+        value = self._meta_json(key, list)
+        if len(value) != 3 or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+            raise ValueError(f"{self.path}: metadata {key}={self.metadata[key]!r} must be 3 numbers (R, G, B)")
+        return np.asarray(value, np.float32)
+
+    def _check_graph(self) -> None:
+        """The graph agrees with its metadata: one (B, 3, S, S) input, the named outputs exist, fixed sizes match."""
+        inputs = self.session.get_inputs()
+        s = self.input_size
+        if len(inputs) != 1:
+            raise ValueError(f"{self.path}: expected one input (the image batch), the graph has {len(inputs)}")
+        dims = list(inputs[0].shape)
+        fixed = [d if isinstance(d, int) else None for d in dims]
+        if len(dims) != 4 or fixed[1:] not in ([3, s, s], [3, None, None], [None, None, None]):
+            raise ValueError(
+                f"{self.path}: input {inputs[0].name!r} has shape {dims}, metadata cml.input_size={s} wants "
+                f"(batch, 3, {s}, {s})"
+            )
+        graph_outputs = {o.name: list(o.shape) for o in self.session.get_outputs()}
+        lacking = [n for n in (*self.output_names, "heatmaps", "category_logits") if n not in graph_outputs]
+        if lacking:
+            raise ValueError(
+                f"{self.path}: outputs {sorted(set(lacking))} named by metadata cml.outputs or needed by detect are "
+                f"not in the graph (it has {sorted(graph_outputs)})"
+            )
+        for name, expected, key in (("heatmaps", len(self.landmark_names), "cml.landmark_names"),
+                                    ("category_logits", len(self.category_names), "cml.category_names")):  # fmt: skip
+            shape = graph_outputs[name]
+            if len(shape) > 1 and isinstance(shape[1], int) and shape[1] != expected:
+                raise ValueError(
+                    f"{self.path}: output {name!r} has {shape[1]} channels, metadata {key} names {expected}"
+                )
 
     # -- preprocessing ---------------------------------------------------------------------------------------------
     def preprocess(self, image_rgb: np.ndarray, bbox: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -116,21 +175,32 @@ class OnnxLandmarkDetector:
         ``bbox`` is ``None``); it is resized to ``S × S`` as the metadata's ``cml.preprocess`` states.
 
         Raises:
-            ValueError: for an image that is not (H, W, 3) uint8, or a bbox that is empty inside the image.
+            ValueError: for an image that is not a non-empty (H, W, 3) uint8 array, a bbox that is not 4 finite
+                numbers, has no area (``x2 <= x1`` or ``y2 <= y1``) or lies wholly outside the image. A bbox partly
+                outside is clipped to the image.
         """
+        if not isinstance(image_rgb, np.ndarray):
+            raise ValueError(f"detect: image must be an (H, W, 3) uint8 RGB array, got {type(image_rgb).__name__}")
         if image_rgb.ndim != 3 or image_rgb.shape[2] != 3 or image_rgb.dtype != np.uint8:
             raise ValueError(f"detect: image must be (H, W, 3) uint8 RGB, got {image_rgb.shape} {image_rgb.dtype}")
         h, w = image_rgb.shape[:2]
+        if h == 0 or w == 0:
+            raise ValueError(f"detect: image is empty ({w}x{h} pixels)")
         if bbox is None:
             x1, y1, x2, y2 = 0, 0, w, h
         else:
-            b = np.asarray(bbox, np.float64).reshape(-1)
+            try:
+                b = np.asarray(bbox, np.float64).reshape(-1)
+            except (TypeError, ValueError) as e:
+                raise ValueError(f"detect: bbox must be 4 finite numbers (x1, y1, x2, y2), got {bbox!r}") from e
             if b.shape != (4,) or not np.all(np.isfinite(b)):
                 raise ValueError(f"detect: bbox must be 4 finite numbers (x1, y1, x2, y2), got {bbox}")
+            if b[2] <= b[0] or b[3] <= b[1]:
+                raise ValueError(f"detect: bbox {b.tolist()} has no area (needs x2 > x1 and y2 > y1)")
             x1, y1 = max(0, math.floor(b[0])), max(0, math.floor(b[1]))
             x2, y2 = min(w, math.ceil(b[2])), min(h, math.ceil(b[3]))
             if x2 <= x1 or y2 <= y1:
-                raise ValueError(f"detect: bbox {b.tolist()} is empty inside the {w}x{h} image")
+                raise ValueError(f"detect: bbox {b.tolist()} lies outside the {w}x{h} image (empty inside the image)")
         crop = image_rgb[y1:y2, x1:x2]
         s = self.input_size
         if crop.shape[:2] != (s, s):
@@ -145,8 +215,10 @@ class OnnxLandmarkDetector:
         "category_logits" (B, C)[, "attribute_logits" (B, A, 2)]}``."""
         batch = np.asarray(batch)
         s = self.input_size
-        if batch.ndim != 4 or batch.shape[1:] != (3, s, s):
-            raise ValueError(f"run: batch must be (B, 3, {s}, {s}) float32, got {batch.shape}")
+        if batch.ndim != 4 or batch.shape[1:] != (3, s, s) or len(batch) == 0:
+            raise ValueError(f"run: batch must be (B, 3, {s}, {s}) float32 with B >= 1, got {batch.shape}")
+        if batch.dtype.kind not in "iuf":
+            raise ValueError(f"run: batch must be real numbers (float32), got dtype {batch.dtype}")
         outs = self.session.run(self.output_names, {self.input_name: batch.astype(np.float32, copy=False)})
         return dict(zip(self.output_names, outs, strict=True))
 
