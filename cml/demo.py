@@ -163,7 +163,7 @@ def onnx_parity(model: torch.nn.Module, onnx_path: Path, ds: LandmarkDataset) ->
 
 def run(args: argparse.Namespace) -> Path:
     from cml.train.builders import make_dataset, read_all, select_split
-    from cml.train.eval_cli import evaluate, load_model
+    from cml.train.evaluate import evaluate, load_model
     from cml.train.export import export_onnx
     from cml.train.figures import plot_loss_curves
     from cml.train.metrics_file import read_metrics_json

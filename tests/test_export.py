@@ -17,7 +17,8 @@ from cml.data.codec import HeatmapCodec
 from cml.data.tables import CATEGORY_NAMES, LANDMARK_NAMES
 from cml.models import IMAGENET_MEAN, IMAGENET_STD, LandmarkCategoryNet, build_model
 from cml.robot.perception import OnnxLandmarkDetector
-from cml.train.export import export_onnx, main
+from cml.train.cli import export_main
+from cml.train.export import export_onnx
 
 TOL = 1e-4
 
@@ -174,18 +175,18 @@ def test_cml_export_from_a_checkpoint(tmp_path: Path, capsys: pytest.CaptureFixt
     cfg = {"model": {"_target_": "cml.models.build_model", "name": "small", "num_categories": 7, "input_size": 64}}
     torch.save({"model": {f"module.{k}": v for k, v in model.state_dict().items()}, "config": cfg}, ckpt)
     out = tmp_path / "from_ckpt.onnx"
-    assert main(["--checkpoint", str(ckpt), "--out", str(out)]) == 0
+    assert export_main(["--checkpoint", str(ckpt), "--out", str(out)]) == 0
     assert "weights from" in capsys.readouterr().out
     det = OnnxLandmarkDetector(out)
     assert det.metadata["cml.weights_source"] == "checkpoint:last.pt" and len(det.category_names) == 7
     assert_parity(model, det, 2, seed=9)
     # without a checkpoint: fresh weights, and it says so
     fresh = tmp_path / "fresh.onnx"
-    assert main(["--model", "small", "--input-size", "64", "--out", str(fresh)]) == 0
+    assert export_main(["--model", "small", "--input-size", "64", "--out", str(fresh)]) == 0
     assert "FRESHLY INITIALISED" in capsys.readouterr().out
     assert "freshly initialised" in OnnxLandmarkDetector(fresh).metadata["cml.weights_source"]
     with pytest.raises(SystemExit):
-        main(["--checkpoint", str(tmp_path / "missing.pt"), "--out", str(fresh)])
+        export_main(["--checkpoint", str(tmp_path / "missing.pt"), "--out", str(fresh)])
 
 
 @pytest.mark.slow

@@ -78,7 +78,7 @@ def test_two_step_train_writes_checkpoints_and_tensorboard(tiny_data: Path, tmp_
     assert json.loads((out / "data_report.json").read_text())["bad"] == 0
     # the exported model carries the training sigma, so the robot-side uncertainty uses the same window
     from cml.robot.perception import OnnxLandmarkDetector
-    from cml.train.export import main as export_main
+    from cml.train.cli import export_main
 
     assert export_main(["--checkpoint", str(out / "checkpoints" / "last.pt"), "--out", str(tmp_path / "m.onnx")]) == 0
     det = OnnxLandmarkDetector(tmp_path / "m.onnx")

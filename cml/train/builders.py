@@ -1,10 +1,11 @@
-"""Build datasets, model and loss from a composed Hydra config (shared by ``cml-train`` and ``cml-eval``)."""
+"""Build datasets, model and device from a composed Hydra config (shared by ``cml-train`` and ``cml-eval``)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Any
 
+import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
@@ -62,6 +63,13 @@ def make_dataset(
         seed=int(cfg.seed),
         on_error=data_cfg.get("on_error", "raise"),
     )
+
+
+def resolve_device(name: str) -> torch.device:
+    """``auto`` (CUDA when available, else CPU), ``cpu``, ``cuda`` or ``cuda:N``."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
 
 
 def build_model(cfg: DictConfig) -> LandmarkCategoryNet:

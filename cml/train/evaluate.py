@@ -1,4 +1,8 @@
-"""Prediction over a loader and the evaluation artefacts (``metrics.json``, tables, confusion matrix, gallery)."""
+"""Evaluation: ``evaluate(cfg)`` behind ``cml-eval``, prediction over a loader, scores, and the artefacts it writes.
+
+``evaluate(cfg)`` loads a checkpoint (or an ONNX file), predicts over the configured split and writes
+``metrics.json``, ``ne_table.md``, ``confusion.png`` and ``gallery.png`` under ``cfg.out_dir``.
+"""
 
 from __future__ import annotations
 
@@ -9,6 +13,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from omegaconf import DictConfig, OmegaConf
 from torch import nn
 from torch.utils.data import DataLoader
 
@@ -16,7 +21,11 @@ from cml import metrics as M
 from cml.data.codec import HeatmapCodec
 from cml.data.dataset import LandmarkDataset, collate_skip, item_image, record_skipped
 from cml.data.errors import ProblemReport
+from cml.data.schema import Annotation
 from cml.data.tables import CATEGORY_NAMES, FLIP_INDICES, IMAGE_MEAN, IMAGE_STD, NO_CATEGORY
+from cml.models.network import MODEL_CONFIGS, LandmarkCategoryNet
+from cml.train.builders import make_dataset, read_all, resolve_device, select_split
+from cml.train.export import load_checkpoint_model
 from cml.train.figures import overlay_gallery, plot_confusion_matrix
 from cml.train.metrics_file import build_metrics, write_metrics_json
 from cml.train.result_tables import accuracy_table_markdown, ne_table_markdown
@@ -163,3 +172,58 @@ def make_loader(dataset: LandmarkDataset, batch_size: int, num_workers: int = 0)
         dataset, batch_size=batch_size, shuffle=False, num_workers=num_workers, collate_fn=collate_skip,
         generator=torch.Generator().manual_seed(0),
     )  # fmt: skip
+
+
+def load_model(path: str | Path, device: torch.device) -> tuple[LandmarkCategoryNet, dict[str, Any]]:
+    """Rebuild the network stored in a cml checkpoint (see :func:`cml.train.export.load_checkpoint_model`)."""
+    model, kwargs = load_checkpoint_model(path)
+    return model.to(device).eval(), kwargs
+
+
+def evaluate(cfg: DictConfig) -> dict[str, Any]:
+    """Evaluate ``cfg.checkpoint`` or ``cfg.onnx`` on ``cfg.data`` and write the artefacts under ``cfg.out_dir``."""
+    if bool(cfg.checkpoint) == bool(cfg.onnx):
+        raise ValueError("cml-eval: give exactly one of checkpoint=PATH or onnx=PATH")
+    device = resolve_device(cfg.device)
+    forward: Forward
+    if cfg.checkpoint:
+        model, kwargs = load_model(cfg.checkpoint, device)
+        input_size = int(kwargs.get("input_size") or MODEL_CONFIGS[kwargs["name"]]["input_size"])
+        forward = torch_forward(model, device)
+        source = Path(cfg.checkpoint)
+    else:
+        from cml.robot.perception import OnnxLandmarkDetector
+
+        input_size = OnnxLandmarkDetector(cfg.onnx).input_size
+        forward = onnx_forward(cfg.onnx)
+        source = Path(cfg.onnx)
+    cfg = OmegaConf.merge(cfg, {"model": {"input_size": input_size}})  # type: ignore[assignment]
+    report = ProblemReport()
+    anns = select_split(read_all(cfg.data, report), cfg.split)
+    if not anns:
+        raise ValueError(f"cml-eval: no samples in split {cfg.split!r} of {cfg.data.root}")
+    ds = make_dataset(cfg, anns, train=False)
+    pred = predict(forward, make_loader(ds, int(cfg.batch_size)), ds.codec, report)
+    target_sets: list[tuple[int, ...]] | None = None
+    if cfg.data.get("cross_dataset"):
+        target_sets = [_target_set(ds.annotations[int(i)]) for i in pred.index]
+    name = cfg.name or source.stem
+    dataset_name = str(cfg.get("dataset_name") or Path(str(cfg.data.root)).name)
+    metrics = write_artifacts(
+        Path(cfg.out_dir), dataset_name, pred, ds,
+        swap_if_better=bool(cfg.data.get("swap_if_better", False)), target_sets=target_sets, model_name=name,
+        split=cfg.split, gallery_size=int(cfg.gallery_size), extra={"data_report": report.as_dict(), "source":
+        str(source)},
+    )  # fmt: skip
+    print((Path(cfg.out_dir) / "ne_table.md").read_text())
+    if report.problems:
+        print(f"data report: {report.summary()}")
+    return metrics
+
+
+def _target_set(ann: Annotation) -> tuple[int, ...]:
+    """The DeepFashion categories a prediction may fall in to count right (CTU: the type's mapping)."""
+    cats = ann.meta.get("categories")
+    if isinstance(cats, tuple | list):
+        return tuple(int(c) for c in cats)
+    return (ann.category,) if ann.category >= 0 else ()

@@ -17,7 +17,6 @@ The contract lives in the model's ``metadata_props`` (all values strings, lists 
 
 from __future__ import annotations
 
-import argparse
 import json
 import tempfile
 import warnings
@@ -30,7 +29,7 @@ import torch
 from torch import Tensor, nn
 
 from cml.data.tables import CATEGORY_NAMES, LANDMARK_NAMES, NUM_CATEGORIES
-from cml.models.network import IMAGENET_MEAN, IMAGENET_STD, MODEL_CONFIGS, LandmarkCategoryNet, build_model
+from cml.models.network import IMAGENET_MEAN, IMAGENET_STD, LandmarkCategoryNet, build_model
 from cml.models.orconv import to_plain_modules
 
 CONTRACT_VERSION: Final[str] = "1"
@@ -204,51 +203,3 @@ def heatmap_sigma_of(path: str | Path) -> float | None:
     data = (ckpt.get("config") or {}).get("data") if isinstance(ckpt, dict) else None
     sigma = data.get("sigma") if isinstance(data, dict) else None
     return float(sigma) if sigma is not None else None
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``cml-export``: write an ONNX model from a checkpoint, or from fresh weights of ``--model``."""
-    parser = argparse.ArgumentParser(prog="cml-export", description="Export the landmark + category network to ONNX.")
-    parser.add_argument("--checkpoint", type=Path, default=None, help="training checkpoint (dict: model, config)")
-    parser.add_argument("--model", default="cml_vgg16_orn", choices=sorted(MODEL_CONFIGS), help="without checkpoint")
-    parser.add_argument("--num-categories", type=int, default=NUM_CATEGORIES)
-    parser.add_argument("--num-attributes", type=int, default=0)
-    parser.add_argument("--width-mult", type=float, default=None)
-    parser.add_argument("--input-size", type=int, default=None, help="default: the model's configured size")
-    parser.add_argument("--orientations", type=int, default=None)
-    parser.add_argument("--out", type=Path, default=Path("model.onnx"))
-    parser.add_argument("--opset", type=int, default=DEFAULT_OPSET)
-    parser.add_argument("--external-data", action="store_true", help="weights in <out>.data beside the graph")
-    args = parser.parse_args(argv)
-    extra: dict[str, str] = {}
-    if args.checkpoint is not None:
-        try:
-            model, _ = load_checkpoint_model(args.checkpoint)
-        except ValueError as err:
-            parser.error(str(err))
-        extra["cml.weights_source"] = f"checkpoint:{args.checkpoint.name}"
-        sigma = heatmap_sigma_of(args.checkpoint)
-        if sigma is not None:
-            extra["cml.heatmap_sigma"] = str(sigma)
-        source = f"weights from {args.checkpoint}"
-    else:
-        model = build_model(
-            args.model,
-            num_categories=args.num_categories,
-            num_attributes=args.num_attributes,
-            width_mult=args.width_mult,
-            input_size=args.input_size,
-            orientations=args.orientations,
-        ).eval()
-        extra["cml.weights_source"] = "freshly initialised (no checkpoint)"
-        source = "FRESHLY INITIALISED weights (no --checkpoint given): the outputs are meaningless until trained"
-    size = args.input_size or model.input_size
-    out = export_onnx(model, args.out, input_size=size, external_data=args.external_data, metadata=extra,
-                      opset=args.opset)  # fmt: skip
-    where = f"weights in {out.name}.data beside it" if args.external_data else "weights inside the file"
-    print(f"wrote {out} ({model.config['name']}, input {size}x{size}, {where}); {source}")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

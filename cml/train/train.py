@@ -37,7 +37,7 @@ from cml.data.tables import LANDMARK_SHORT, NO_CATEGORY
 from cml.models.losses import LandmarkCategoryLoss
 from cml.models.network import LandmarkCategoryNet
 from cml.train import checkpoint as ckpt
-from cml.train.builders import build_model, make_dataset, read_all, select_split
+from cml.train.builders import build_model, make_dataset, read_all, resolve_device, select_split
 from cml.train.distributed import DistInfo, all_reduce_sum, broadcast_flag, cleanup_distributed, init_distributed
 from cml.train.evaluate import Predictions, denormalize, make_loader, predict, score, torch_forward
 from cml.train.sampler import EpochSampler
@@ -59,12 +59,6 @@ class TrainState:
 
     def as_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
-
-
-def resolve_device(name: str) -> torch.device:
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(name)
 
 
 def seed_everything(seed: int) -> None:
