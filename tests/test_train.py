@@ -200,3 +200,30 @@ def test_corrupt_samples_are_skipped_and_reported(tiny_data: Path, tmp_path: Pat
     assert report["bad"] == 2 == result["skipped_samples"]
     where = " ".join(e["where"] for e in report["errors"])
     assert "g0000.png" in where and "info.csv:4" in where
+
+
+def test_train_one_epoch_drives_a_tiny_model_and_stops_at_max_steps(tiny_data: Path, tmp_path: Path) -> None:
+    from hydra.utils import instantiate
+    from torch.utils.data import DataLoader
+
+    from cml.data.dataset import collate_skip
+    from cml.train.builders import build_model, make_dataset, read_all, select_split
+    from cml.train.train import LoopSettings, TrainState, train_one_epoch
+
+    cfg = compose_cfg(tiny_overrides(tiny_data, tmp_path / "unused"))
+    ds = make_dataset(cfg, select_split(read_all(cfg.data), "train"), train=True)  # 8 samples
+    loader = DataLoader(ds, batch_size=4, collate_fn=collate_skip, drop_last=True)
+    torch.manual_seed(0)
+    model = build_model(cfg)
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
+    before = [p.detach().clone() for p in model.parameters()]
+    state = TrainState()
+    loss_fn = instantiate(cfg.loss)
+    stopped = train_one_epoch(model, loader, optimizer, loss_fn=loss_fn, device=torch.device("cpu"), state=state,
+                              loop=LoopSettings(max_steps=1))  # fmt: skip
+    assert (stopped.finished, stopped.stop_reason, stopped.steps) == (False, "max_steps", 1)
+    assert state.global_step == state.step_in_epoch == 1 and len(state.history["train_loss"]) == 1
+    assert any(not torch.equal(a, b) for a, b in zip(before, model.parameters(), strict=True))
+    whole = train_one_epoch(model, loader, optimizer, loss_fn=loss_fn, device=torch.device("cpu"),
+                            state=TrainState(), loop=LoopSettings())  # fmt: skip
+    assert (whole.finished, whole.stop_reason, whole.steps) == (True, "", 2)

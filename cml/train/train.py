@@ -1,8 +1,12 @@
-"""``train(cfg)``: the typed training function behind ``cml-train``.
+"""``train(cfg)``: the typed training function behind ``cml-train``, and the loop it runs.
 
 Stages follow the paper: ``landmarks`` (backbone + landmark branch) then ``whole`` (landmark branch frozen); each
 stage gets a fresh optimizer and scheduler, up to ``train.max_epochs`` epochs and early stopping on the validation
 metric (NE for ``landmarks``, 1 − top-1 for ``whole`` when the data has categories, else NE).
+
+:func:`train_one_epoch` (optimizer steps over a loader) and :func:`validate` (predictions over a dataset) take
+explicit objects, so a test can drive them with a tiny model; :func:`train` wires them to the config, the
+checkpoints and the logs.
 
 Exact resume: a checkpoint holds the model, optimizer, scheduler, stage, epoch, position inside the epoch, every RNG
 state and the early-stopping state. The sample order of an epoch depends only on ``(seed, epoch)``
@@ -18,7 +22,7 @@ import math
 import os
 import random
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,6 +38,7 @@ from torch.utils.data import DataLoader
 from cml.data.dataset import LandmarkDataset, collate_skip, item_image, record_skipped
 from cml.data.errors import ProblemReport
 from cml.data.tables import LANDMARK_SHORT, NO_CATEGORY
+from cml.metrics import NEResult
 from cml.models.losses import LandmarkCategoryLoss
 from cml.models.network import LandmarkCategoryNet
 from cml.train import checkpoint as ckpt
@@ -61,6 +66,76 @@ class TrainState:
         return dict(self.__dict__)
 
 
+@dataclass(frozen=True)
+class LoopSettings:
+    """What :func:`train_one_epoch` does at each step, from ``cfg.train`` and ``cfg.amp`` (:meth:`from_config`).
+
+    Attributes:
+        amp: float16 autocast and gradient scaling (CUDA only; ignored on CPU).
+        grad_clip_norm: clip the gradient's global norm to this (``None``: no clipping).
+        log_every_steps: TensorBoard scalars every N steps.
+        checkpoint_every_steps: also save ``last.pt`` every N steps (0: only at epoch ends and stops).
+        max_steps: stop after this many optimizer steps in total.
+        deadline: stop at this ``time.monotonic()`` value.
+        dump_grads: save the first step's gradients here (DDP / one-process parity checks).
+    """
+
+    amp: bool = False
+    grad_clip_norm: float | None = None
+    log_every_steps: int = 10
+    checkpoint_every_steps: int = 0
+    max_steps: int | None = None
+    deadline: float | None = None
+    dump_grads: Path | None = None
+
+    @classmethod
+    def from_config(cls, cfg: DictConfig, device: torch.device, start_time: float) -> LoopSettings:
+        t = cfg.train
+        return cls(
+            amp=bool(cfg.amp) and device.type == "cuda",
+            grad_clip_norm=float(t.grad_clip_norm) if t.grad_clip_norm else None,
+            log_every_steps=max(1, int(t.log_every_steps)),
+            checkpoint_every_steps=int(t.checkpoint_every_steps or 0),
+            max_steps=None if t.max_steps is None else int(t.max_steps),
+            deadline=None if t.max_time_s is None else start_time + float(t.max_time_s),
+            dump_grads=Path(t.dump_grads) if t.get("dump_grads") else None,
+        )
+
+
+@dataclass
+class EpochHooks:
+    """What :func:`train_one_epoch` reports to, besides the model and state it updates.
+
+    Attributes:
+        info: this process's place under ``torchrun`` (single process by default).
+        writer: TensorBoard writer (rank 0), or ``None``.
+        report: collects the samples a batch skipped.
+        save_last: writes ``last.pt`` (called on every rank: gathering the RNG states is collective under DDP).
+        desc: progress-bar label.
+    """
+
+    info: DistInfo = field(default_factory=DistInfo)
+    writer: Any = None
+    report: ProblemReport | None = None
+    save_last: Callable[[], None] | None = None
+    desc: str = ""
+
+
+@dataclass(frozen=True)
+class EpochResult:
+    """How a call of :func:`train_one_epoch` ended.
+
+    Attributes:
+        finished: the epoch's last step was taken (the scheduler steps and the epoch is validated).
+        stop_reason: why training stops now (``"max_steps"``, ``"max_time_s"``, ...), ``""`` to go on.
+        steps: optimizer steps taken by this call.
+    """
+
+    finished: bool
+    stop_reason: str
+    steps: int
+
+
 def seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed % 2**32)  # noqa: NPY002 - seeds the legacy global state third-party code uses
@@ -85,19 +160,80 @@ def train(cfg: DictConfig) -> dict[str, float]:
         cleanup_distributed()
 
 
+@dataclass
+class _Run:
+    """The objects one training run holds from start to end."""
+
+    cfg: DictConfig
+    out_dir: Path
+    device: torch.device
+    info: DistInfo
+    model: LandmarkCategoryNet
+    loss_fn: LandmarkCategoryLoss
+    train_ds: LandmarkDataset
+    val_ds: LandmarkDataset
+    report: ProblemReport
+    state: TrainState
+    loop: LoopSettings
+    writer: Any = None
+
+    @property
+    def ckpt_dir(self) -> Path:
+        return self.out_dir / "checkpoints"
+
+    @property
+    def has_categories(self) -> bool:
+        return any(a.category != NO_CATEGORY for a in self.train_ds.annotations)
+
+
 def _train(cfg: DictConfig, out_dir: Path, device: torch.device, info: DistInfo) -> dict[str, float]:
+    _configure_determinism(cfg, device, info)
+    if info.is_main:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+    report = ProblemReport()
+    train_ds, val_ds = _datasets(cfg, report)
+    model = build_model(cfg).to(device)
+    loss_fn: LandmarkCategoryLoss = instantiate(cfg.loss).to(device)
+    state = TrainState()
+    resume_blob = _find_resume(cfg.resume, out_dir / "checkpoints") if cfg.resume else None
+    if resume_blob is not None:
+        model.load_state_dict(resume_blob["model"])
+        state = TrainState(**resume_blob["state"])
+    run = _Run(cfg, out_dir, device, info, model, loss_fn, train_ds, val_ds, report, state,
+               LoopSettings.from_config(cfg, device, time.monotonic()))  # fmt: skip
+    if info.is_main:
+        from torch.utils.tensorboard import SummaryWriter
+
+        run.writer = SummaryWriter(str(out_dir / "tb"))
+    try:
+        last_metrics, stop_reason = _run_stages(run, resume_blob)
+    finally:
+        if run.writer is not None:
+            run.writer.close()
+    if info.is_main:
+        (out_dir / "data_report.json").write_text(json.dumps(report.as_dict(), indent=2))
+        _write_history(out_dir, state)
+        if report.problems:
+            print(f"data report: {report.summary()}")
+    result = dict(last_metrics)
+    result.update({"global_step": float(state.global_step), "skipped_samples": float(len(report.errors))})
+    if stop_reason:
+        result["stopped"] = 1.0
+    return result
+
+
+def _configure_determinism(cfg: DictConfig, device: torch.device, info: DistInfo) -> None:
     seed_everything(int(cfg.seed) + info.rank)
     if cfg.deterministic:
         torch.use_deterministic_algorithms(True, warn_only=device.type == "cuda")
         torch.backends.cudnn.benchmark = False
         if device.type == "cuda":
             os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
-    ckpt_dir = out_dir / "checkpoints"
-    if info.is_main:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        (out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
 
-    report = ProblemReport()
+
+def _datasets(cfg: DictConfig, report: ProblemReport) -> tuple[LandmarkDataset, LandmarkDataset]:
+    """The training (augmented) and validation datasets of the configured splits."""
     annotations = read_all(cfg.data, report)
     train_anns = select_split(annotations, cfg.data.get("train_split"))
     val_anns = select_split(annotations, cfg.data.get("val_split"))
@@ -106,111 +242,207 @@ def _train(cfg: DictConfig, out_dir: Path, device: torch.device, info: DistInfo)
             f"{cfg.data.root}: {len(train_anns)} training and {len(val_anns)} validation samples "
             f"(splits {cfg.data.get('train_split')!r} / {cfg.data.get('val_split')!r}); both must be non-empty"
         )
-    train_ds = make_dataset(cfg, train_anns, train=True)
-    val_ds = make_dataset(cfg, val_anns, train=False)
-    model = build_model(cfg).to(device)
-    loss_fn: LandmarkCategoryLoss = instantiate(cfg.loss).to(device)
-    has_categories = any(a.category != NO_CATEGORY for a in train_ds.annotations)
+    return make_dataset(cfg, train_anns, train=True), make_dataset(cfg, val_anns, train=False)
 
-    state = TrainState()
-    resume_blob: dict[str, Any] | None = None
-    if cfg.resume:
-        resume_blob = _find_resume(cfg.resume, ckpt_dir)
-        if resume_blob is not None:
-            model.load_state_dict(resume_blob["model"])
-            state = TrainState(**resume_blob["state"])
 
-    writer = None
-    if info.is_main:
-        from torch.utils.tensorboard import SummaryWriter
-
-        writer = SummaryWriter(str(out_dir / "tb"))
+def _run_stages(run: _Run, resume_blob: dict[str, Any] | None) -> tuple[dict[str, float], str]:
+    """Every stage from ``run.state`` on; returns the last validation metrics and why training stopped early."""
+    cfg, state = run.cfg, run.state
     stages = list(cfg.train.stages)
-    start_time = time.monotonic()
-    stopped_early_reason = ""
     last_metrics: dict[str, float] = {}
-    try:
-        while state.stage_index < len(stages):
-            stage = stages[state.stage_index]
-            model.set_stage(stage)
-            optimizer = instantiate(cfg.optim.optimizer)([p for p in model.parameters() if p.requires_grad])
-            scheduler = instantiate(cfg.optim.scheduler)(optimizer)
-            if resume_blob is not None:
-                optimizer.load_state_dict(resume_blob["optimizer"])
-                scheduler.load_state_dict(resume_blob["scheduler"])
-                ckpt.set_rng_state(resume_blob["rng"][min(info.rank, len(resume_blob["rng"]) - 1)])
-                resume_blob = None
-            net: nn.Module = model
-            if info.enabled and device.type == "cuda" and cfg.train.get("sync_batchnorm", True):
-                # SyncBatchNorm is GPU-only; on CPU (gloo) batch statistics stay per rank.
-                net = nn.SyncBatchNorm.convert_sync_batchnorm(model)
-            if info.enabled:
-                net = DistributedDataParallel(net, device_ids=[device.index] if device.type == "cuda" else None)
-            max_epochs = int((cfg.train.get("stage_epochs") or {}).get(stage, cfg.train.max_epochs))
-            finished, reason = True, ""
-            while not state.stage_done and state.epoch < max_epochs:
-                finished, reason = _run_epoch(
-                    cfg, net, model, loss_fn, optimizer, scheduler, train_ds, state, info, device, ckpt_dir, writer,
-                    stage, start_time, report,
-                )  # fmt: skip
-                if finished:
-                    last_metrics = _end_epoch(
-                        cfg, model, optimizer, scheduler, val_ds, state, info, device, ckpt_dir, out_dir, writer,
-                        stage, has_categories,
-                    )  # fmt: skip
-                if reason:
-                    break
-            if reason:
-                stopped_early_reason = reason
-                if not finished:  # stopped mid-epoch: report the model as it was left
-                    last_metrics, _ = _val_metrics(model, val_ds, cfg, device, state)
+    while state.stage_index < len(stages):
+        stage = stages[state.stage_index]
+        run.model.set_stage(stage)
+        optimizer, scheduler = _stage_optimizer(cfg, run.model)
+        if resume_blob is not None:
+            optimizer.load_state_dict(resume_blob["optimizer"])
+            scheduler.load_state_dict(resume_blob["scheduler"])
+            ckpt.set_rng_state(resume_blob["rng"][min(run.info.rank, len(resume_blob["rng"]) - 1)])
+            resume_blob = None
+        net = _distributed_model(run.model, cfg, run.info, run.device)
+        max_epochs = int((cfg.train.get("stage_epochs") or {}).get(stage, cfg.train.max_epochs))
+
+        def save_last(optimizer: torch.optim.Optimizer = optimizer, scheduler: Any = scheduler) -> None:
+            blob = _checkpoint_blob(cfg, run.model, optimizer, scheduler, state, run.info)  # collective under DDP
+            if run.info.is_main:
+                ckpt.save_checkpoint(run.ckpt_dir / "last.pt", blob)
+
+        hooks = EpochHooks(run.info, run.writer, run.report, save_last)
+        result = EpochResult(finished=True, stop_reason="", steps=0)
+        while not state.stage_done and state.epoch < max_epochs:
+            loader = _train_loader(cfg, run.train_ds, state, run.info)
+            hooks.desc = f"{stage} epoch {state.epoch}"
+            result = train_one_epoch(net, loader, optimizer, loss_fn=run.loss_fn, device=run.device, state=state,
+                                     loop=run.loop, hooks=hooks)  # fmt: skip
+            if result.finished:
+                scheduler.step()
+                last_metrics = _end_epoch(run, optimizer, scheduler, stage)
+            if result.stop_reason:
                 break
-            state.stage_index += 1
-            state.epoch = 0
-            state.best = math.inf
-            state.bad_epochs = 0
-            state.stage_done = False
-    finally:
-        if writer is not None:
-            writer.close()
-    if info.is_main:
-        data_report = report.as_dict()
-        (out_dir / "data_report.json").write_text(json.dumps(data_report, indent=2))
-        _write_history(out_dir, state)
-        if report.problems:
-            print(f"data report: {report.summary()}")
-    result = dict(last_metrics)
-    result.update({"global_step": float(state.global_step), "skipped_samples": float(len(report.errors))})
-    if stopped_early_reason:
-        result["stopped"] = 1.0
-    return result
+        if result.stop_reason:
+            if not result.finished:  # stopped mid-epoch: report the model as it was left
+                last_metrics, _ = _val_metrics(run)
+            return last_metrics, result.stop_reason
+        state.stage_index += 1
+        state.epoch = 0
+        state.best = math.inf
+        state.bad_epochs = 0
+        state.stage_done = False
+    return last_metrics, ""
 
 
-def _val_metrics(
-    model: LandmarkCategoryNet, val_ds: LandmarkDataset, cfg: DictConfig, device: torch.device, state: TrainState
-) -> tuple[dict[str, float], tuple[Predictions, Any, dict[int, float] | None]]:
-    pred = _validate(model, val_ds, cfg, device)
+def _stage_optimizer(cfg: DictConfig, model: nn.Module) -> tuple[torch.optim.Optimizer, Any]:
+    """A fresh optimizer over the stage's trainable parameters, and its scheduler."""
+    optimizer = instantiate(cfg.optim.optimizer)([p for p in model.parameters() if p.requires_grad])
+    return optimizer, instantiate(cfg.optim.scheduler)(optimizer)
+
+
+def _distributed_model(model: nn.Module, cfg: DictConfig, info: DistInfo, device: torch.device) -> nn.Module:
+    """``model`` as the loop runs it: wrapped in DDP under ``torchrun`` (SyncBatchNorm on GPU), else itself."""
+    if not info.enabled:
+        return model
+    net = model
+    if device.type == "cuda" and cfg.train.get("sync_batchnorm", True):
+        # SyncBatchNorm is GPU-only; on CPU (gloo) batch statistics stay per rank.
+        net = nn.SyncBatchNorm.convert_sync_batchnorm(model)
+    return DistributedDataParallel(net, device_ids=[device.index] if device.type == "cuda" else None)
+
+
+def _unwrap(model: nn.Module) -> nn.Module:
+    return model.module if isinstance(model, DistributedDataParallel) else model
+
+
+def train_one_epoch(
+    model: nn.Module,
+    loader: DataLoader,
+    optimizer: torch.optim.Optimizer,
+    *,
+    loss_fn: LandmarkCategoryLoss,
+    device: torch.device,
+    state: TrainState,
+    loop: LoopSettings,
+    hooks: EpochHooks | None = None,
+) -> EpochResult:
+    """Optimizer steps over ``loader``: the rest of an epoch, from ``state.step_in_epoch`` on.
+
+    Args:
+        model: the network, DDP-wrapped under ``torchrun``; put in training mode.
+        loader: batches of this epoch still to run (the sampler already skips the steps taken).
+        optimizer: steps once per batch.
+        loss_fn: the landmark + category loss.
+        device: where the batches go.
+        state: ``global_step``, ``step_in_epoch`` and the loss history are advanced in place.
+        loop: amp, clipping, logging, mid-epoch checkpoints and the stop conditions.
+        hooks: distributed info, TensorBoard writer, skipped-sample report, the ``last.pt`` writer.
+
+    Returns:
+        Whether the epoch finished, why training stops (``""``: it goes on), and the steps taken.
+    """
+    hooks = hooks or EpochHooks()
+    info = hooks.info
+    steps_per_epoch = state.step_in_epoch + len(loader)
+    model.train()
+    scaler = torch.amp.GradScaler("cuda", enabled=loop.amp)
+    steps = 0
+    bar = _progress(loader, info, desc=hooks.desc)
+    for batch in bar:
+        if hooks.report is not None:
+            record_skipped(batch, hooks.report)
+        if "image" not in batch:
+            continue
+        logged = _optimizer_step(model, batch, optimizer, scaler, loss_fn, device, state, loop, info)
+        state.global_step += 1
+        state.step_in_epoch += 1
+        steps += 1
+        _log_step(hooks.writer, state, logged, optimizer, loop)
+        if hasattr(bar, "set_postfix"):
+            bar.set_postfix(loss=f"{logged['loss']:.4f}")
+        reason = _stop_reason(state, loop, info, device)
+        every = loop.checkpoint_every_steps
+        if hooks.save_last is not None and (reason or (every and state.global_step % every == 0)):
+            hooks.save_last()
+        if reason:
+            # a stop on the epoch's last step finishes the epoch normally
+            return EpochResult(state.step_in_epoch >= steps_per_epoch, reason, steps)
+    return EpochResult(True, "", steps)
+
+
+def _optimizer_step(
+    model: nn.Module, batch: dict[str, Any], optimizer: torch.optim.Optimizer, scaler: torch.amp.GradScaler,
+    loss_fn: LandmarkCategoryLoss, device: torch.device, state: TrainState, loop: LoopSettings, info: DistInfo,
+) -> dict[str, float]:  # fmt: skip
+    """Forward, loss, backward and one optimizer step on ``batch``; returns the loss terms as floats."""
+    targets = {k: v.to(device) for k, v in batch.items() if isinstance(v, torch.Tensor)}
+    with torch.autocast(device_type=device.type, dtype=torch.float16, enabled=loop.amp):
+        outputs = model(targets["image"])
+    losses = loss_fn({k: v.float() for k, v in outputs.items()}, targets)
+    logged = {k: float(v.detach()) for k, v in losses.items()}
+    loss = _distributed_loss(losses, loss_fn, targets, info) if info.enabled else losses["loss"]
+    optimizer.zero_grad(set_to_none=True)
+    scaler.scale(loss).backward()
+    if loop.dump_grads is not None and state.global_step == 0 and info.is_main:
+        # gradient parity checks (DDP vs one process): the first step's (all-reduced) gradients
+        named = _unwrap(model).named_parameters()
+        torch.save({n: p.grad.detach().cpu().clone() for n, p in named if p.grad is not None}, loop.dump_grads)
+    if loop.grad_clip_norm:
+        scaler.unscale_(optimizer)
+        torch.nn.utils.clip_grad_norm_(model.parameters(), loop.grad_clip_norm)
+    scaler.step(optimizer)
+    scaler.update()
+    return logged
+
+
+def _log_step(
+    writer: Any, state: TrainState, logged: dict[str, float], optimizer: torch.optim.Optimizer, loop: LoopSettings
+) -> None:
+    if writer is not None and state.global_step % loop.log_every_steps == 0:
+        for k, v in logged.items():
+            writer.add_scalar(f"train/{k}", v, state.global_step)
+        writer.add_scalar("train/lr", optimizer.param_groups[0]["lr"], state.global_step)
+    _append_history(state, "train_loss", state.global_step, logged["loss"])
+
+
+def _stop_reason(state: TrainState, loop: LoopSettings, info: DistInfo, device: torch.device) -> str:
+    """``"max_steps"`` / ``"max_time_s"`` when a limit is reached, else ``""``; rank 0 decides under DDP."""
+    reason = ""
+    if loop.max_steps is not None and state.global_step >= loop.max_steps:
+        reason = "max_steps"
+    elif loop.deadline is not None and time.monotonic() >= loop.deadline:
+        reason = "max_time_s"
+    if info.enabled:  # rank 0 decides, so every rank stops at the same step
+        stop = broadcast_flag(bool(reason), info, device)
+        reason = (reason or "stopped by rank 0") if stop else ""
+    return reason
+
+
+def validate(model: nn.Module, dataset: LandmarkDataset, batch_size: int, device: torch.device) -> Predictions:
+    """Predictions of ``model`` over every item of ``dataset`` (eval mode; the previous mode is restored)."""
+    was_training = model.training
+    pred = predict(torch_forward(model, device), make_loader(dataset, batch_size, 0), dataset.codec)
+    model.train(was_training)
+    return pred
+
+
+def _val_metrics(run: _Run) -> tuple[dict[str, float], tuple[Predictions, NEResult, dict[int, float] | None]]:
+    pred = validate(run.model, run.val_ds, int(run.cfg.train.batch_size), run.device)
     ne, topk, _ = score(pred, swap_if_better=False)
-    metrics = {"val_ne": float(ne.average), "stage": float(state.stage_index)}
+    metrics = {"val_ne": float(ne.average), "stage": float(run.state.stage_index)}
     if topk is not None:
         metrics.update({f"val_top{k}": float(v) for k, v in topk.items()})
     return metrics, (pred, ne, topk)
 
 
-def _end_epoch(
-    cfg: DictConfig, model: LandmarkCategoryNet, optimizer: torch.optim.Optimizer, scheduler: Any,
-    val_ds: LandmarkDataset, state: TrainState, info: DistInfo, device: torch.device, ckpt_dir: Path, out_dir: Path,
-    writer: Any, stage: str, has_categories: bool,
-) -> dict[str, float]:  # fmt: skip
+def _end_epoch(run: _Run, optimizer: torch.optim.Optimizer, scheduler: Any, stage: str) -> dict[str, float]:
     """Validate, log, update early stopping, and checkpoint (epoch file, last, best)."""
-    metrics, (pred, ne, topk) = _val_metrics(model, val_ds, cfg, device, state)
+    cfg, state, info = run.cfg, run.state, run.info
+    metrics, (pred, ne, topk) = _val_metrics(run)
     monitored = float(ne.average)
-    if stage == "whole" and has_categories and topk is not None:
+    if stage == "whole" and run.has_categories and topk is not None:
         monitored = 1.0 - float(topk[1])
     improved = monitored < state.best - 1e-9
     state.best = min(state.best, monitored)
     state.bad_epochs = 0 if improved else state.bad_epochs + 1
-    _log_epoch(writer, state, ne, topk, optimizer, pred, model, val_ds, cfg)
+    _log_epoch(run.writer, state, ne, topk, optimizer, pred, run.model, run.val_ds, cfg)
     _append_history(state, "val_ne", state.global_epoch + 1, float(ne.average))
     if topk is not None:
         _append_history(state, "val_top1", state.global_epoch + 1, float(topk[1]))
@@ -218,15 +450,15 @@ def _end_epoch(
     state.global_epoch += 1
     state.step_in_epoch = 0
     patience = int(cfg.train.early_stopping_patience)
-    state.stage_done = broadcast_flag(bool(patience and state.bad_epochs >= patience), info, device)
-    blob = _checkpoint_blob(cfg, model, optimizer, scheduler, state, info)  # collective under DDP
+    state.stage_done = broadcast_flag(bool(patience and state.bad_epochs >= patience), info, run.device)
+    blob = _checkpoint_blob(cfg, run.model, optimizer, scheduler, state, info)  # collective under DDP
     if info.is_main:
-        ckpt.save_checkpoint(ckpt_dir / f"epoch_{state.global_epoch:03d}.pt", blob)
-        ckpt.save_checkpoint(ckpt_dir / "last.pt", blob)
+        ckpt.save_checkpoint(run.ckpt_dir / f"epoch_{state.global_epoch:03d}.pt", blob)
+        ckpt.save_checkpoint(run.ckpt_dir / "last.pt", blob)
         if improved:
-            ckpt.save_checkpoint(ckpt_dir / f"best_{stage}.pt", blob)
-            ckpt.save_checkpoint(ckpt_dir / "best.pt", blob)
-        _write_history(out_dir, state)
+            ckpt.save_checkpoint(run.ckpt_dir / f"best_{stage}.pt", blob)
+            ckpt.save_checkpoint(run.ckpt_dir / "best.pt", blob)
+        _write_history(run.out_dir, state)
     return metrics
 
 
@@ -264,6 +496,7 @@ def _checkpoint_blob(
 
 
 def _train_loader(cfg: DictConfig, ds: LandmarkDataset, state: TrainState, info: DistInfo) -> DataLoader:
+    """This rank's batches of epoch ``state.global_epoch``, from step ``state.step_in_epoch`` on."""
     bs = int(cfg.train.batch_size)
     if bs % info.world_size:
         raise ValueError(f"train.batch_size {bs} must be divisible by the number of processes {info.world_size}")
@@ -277,74 +510,6 @@ def _train_loader(cfg: DictConfig, ds: LandmarkDataset, state: TrainState, info:
         generator=torch.Generator().manual_seed(int(cfg.seed) * 1000 + state.global_epoch),
         persistent_workers=False, pin_memory=False,
     )  # fmt: skip
-
-
-def _run_epoch(
-    cfg: DictConfig, net: nn.Module, model: LandmarkCategoryNet, loss_fn: LandmarkCategoryLoss,
-    optimizer: torch.optim.Optimizer,
-    scheduler: Any, ds: LandmarkDataset, state: TrainState, info: DistInfo, device: torch.device, ckpt_dir: Path,
-    writer: Any, stage: str, start_time: float, report: ProblemReport,
-) -> tuple[bool, str]:  # fmt: skip
-    """One epoch (from ``state.step_in_epoch``). Returns ``(finished, reason it stopped early)``."""
-    loader = _train_loader(cfg, ds, state, info)
-    steps_per_epoch = -(-len(ds) // info.world_size) // max(1, int(cfg.train.batch_size) // info.world_size)
-    net.train()
-    amp = bool(cfg.amp) and device.type == "cuda"
-    scaler = torch.amp.GradScaler("cuda", enabled=amp)
-    every = int(cfg.train.checkpoint_every_steps or 0)
-    max_steps = cfg.train.max_steps
-    max_time = cfg.train.max_time_s
-    bar = _progress(loader, info, desc=f"{stage} epoch {state.epoch}")
-    for batch in bar:
-        record_skipped(batch, report)
-        if "image" not in batch:
-            continue
-        targets = {k: v.to(device) for k, v in batch.items() if isinstance(v, torch.Tensor)}
-        with torch.autocast(device_type=device.type, dtype=torch.float16, enabled=amp):
-            outputs = net(targets["image"])
-        losses = loss_fn({k: v.float() for k, v in outputs.items()}, targets)
-        logged = {k: float(v.detach()) for k, v in losses.items()}
-        loss = _distributed_loss(losses, loss_fn, targets, info) if info.enabled else losses["loss"]
-        optimizer.zero_grad(set_to_none=True)
-        scaler.scale(loss).backward()
-        if cfg.train.get("dump_grads") and state.global_step == 0 and info.is_main:
-            # gradient parity checks (DDP vs one process): the first step's (all-reduced) gradients
-            grads = {n: p.grad.detach().cpu().clone() for n, p in model.named_parameters() if p.grad is not None}
-            torch.save(grads, Path(cfg.train.dump_grads))
-        if cfg.train.grad_clip_norm:
-            scaler.unscale_(optimizer)
-            torch.nn.utils.clip_grad_norm_(model.parameters(), float(cfg.train.grad_clip_norm))
-        scaler.step(optimizer)
-        scaler.update()
-        state.global_step += 1
-        state.step_in_epoch += 1
-        if writer is not None and state.global_step % max(1, int(cfg.train.log_every_steps)) == 0:
-            for k, v in logged.items():
-                writer.add_scalar(f"train/{k}", v, state.global_step)
-            writer.add_scalar("train/lr", optimizer.param_groups[0]["lr"], state.global_step)
-        _append_history(state, "train_loss", state.global_step, logged["loss"])
-        if hasattr(bar, "set_postfix"):
-            bar.set_postfix(loss=f"{logged['loss']:.4f}")
-        reason = ""
-        if max_steps is not None and state.global_step >= int(max_steps):
-            reason = "max_steps"
-        elif max_time is not None and time.monotonic() - start_time >= float(max_time):
-            reason = "max_time_s"
-        if info.enabled:  # rank 0 decides, so every rank stops at the same step
-            stop = broadcast_flag(bool(reason), info, device)
-            reason = (reason or "stopped by rank 0") if stop else ""
-        if reason or (every and state.global_step % every == 0):
-            blob = _checkpoint_blob(cfg, model, optimizer, scheduler, state, info)  # collective under DDP
-            if info.is_main:
-                ckpt.save_checkpoint(ckpt_dir / "last.pt", blob)
-        if reason:
-            if state.step_in_epoch >= steps_per_epoch:
-                break  # the stop fell on the epoch's last step: finish the epoch normally
-            return False, reason
-    else:
-        reason = ""
-    scheduler.step()
-    return True, reason
 
 
 def _distributed_loss(
@@ -373,14 +538,6 @@ def _distributed_loss(
     )
 
 
-def _validate(model: LandmarkCategoryNet, ds: LandmarkDataset, cfg: DictConfig, device: torch.device) -> Predictions:
-    loader = make_loader(ds, int(cfg.train.batch_size), 0)
-    was_training = model.training
-    pred = predict(torch_forward(model, device), loader, ds.codec)
-    model.train(was_training)
-    return pred
-
-
 def _progress(loader: DataLoader, info: DistInfo, desc: str) -> Iterator[Any]:
     if not info.is_main or os.environ.get("CML_NO_PROGRESS"):
         return iter(loader)
@@ -398,7 +555,7 @@ def _write_history(out_dir: Path, state: TrainState) -> None:
 
 
 def _log_epoch(
-    writer: Any, state: TrainState, ne: Any, topk: dict[int, float] | None, optimizer: torch.optim.Optimizer,
+    writer: Any, state: TrainState, ne: NEResult, topk: dict[int, float] | None, optimizer: torch.optim.Optimizer,
     pred: Predictions, model: LandmarkCategoryNet, val_ds: LandmarkDataset, cfg: DictConfig,
 ) -> None:  # fmt: skip
     if writer is None:
