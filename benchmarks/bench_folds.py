@@ -29,8 +29,9 @@ Frame = tuple[str, np.ndarray, np.ndarray | None]
 
 
 def frames(n_scenes: int) -> list[Frame]:
-    """``(source, depth, rgb or None)``: synthetic scenes cycling through the types, then the real captures."""
-    types = list(SCENE_TYPES)
+    """``(source, depth, rgb or None)``: synthetic scenes cycling through the random-fold types (the frames every
+    earlier run of this benchmark timed), then the real captures."""
+    types = [name for name, spec in SCENE_TYPES.items() if not spec.axis]
     out: list[Frame] = []
     for i in range(n_scenes):
         s = generate_scene(types[i % len(types)], i // len(types), seed=100)

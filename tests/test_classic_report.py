@@ -17,6 +17,7 @@ from cml.classic.report import (
     median_with_interval,
     montage,
     rate_with_interval,
+    replace_block,
     write_png,
 )
 from cml.metrics import bootstrap_median_interval, wilson_interval
@@ -62,3 +63,12 @@ def test_json_safe_writes_plain_json() -> None:
     obj = {1: (np.float32(0.5), math.nan, [np.int64(3), math.inf]), "s": "x"}
     text = json.dumps(json_safe(obj), allow_nan=False)
     assert json.loads(text) == {"1": [0.5, None, [3, None]], "s": "x"}
+
+
+def test_replace_block_rewrites_only_between_the_markers() -> None:
+    text = "a\n<!-- begin t -->\nold\n<!-- end t -->\nb\n"
+    assert replace_block(text, "t", "new 1\nnew 2\n") == "a\n<!-- begin t -->\nnew 1\nnew 2\n<!-- end t -->\nb\n"
+    with pytest.raises(ValueError, match="begin u"):
+        replace_block(text, "u", "x")
+    with pytest.raises(ValueError, match="exactly one"):
+        replace_block(text + text, "t", "x")

@@ -10,6 +10,7 @@ import pytest
 
 from cml.classic.folds import generate_scene
 from cml.classic.folds.evaluate import (
+    edge_on_crease,
     main,
     run_benchmark,
     run_real,
@@ -38,6 +39,32 @@ def test_pick_off_the_flap_moves_nothing() -> None:
     assert m["angle_deg"] < 10  # the direction is still scored
 
 
+def test_exact_undo_gains_over_doing_nothing() -> None:
+    s = generate_scene("tee_single", 1, seed=0)
+    ys, xs = np.nonzero(s.flap)
+    k = len(xs) // 2
+    pick = np.array([xs[k], ys[k]], np.float64)
+    nothing = score_detection(s, None, None)
+    assert nothing["iou_gain"] == 0.0 and np.isnan(nothing["crease_edge"])
+    m = score_detection(s, pick, pick + 40 * s.unfold_dir_px)  # the right direction, not the right distance
+    assert m["iou_gain"] == pytest.approx(m["iou"] - nothing["iou"]) and m["angle_deg"] < 1.0
+
+
+def test_crease_edge_is_the_polygon_edge_along_the_true_fold() -> None:
+    s = generate_scene("towel_single", 0, seed=0)
+    a, b = s.fold_line_px.astype(np.float64)
+    t = (b - a) / np.linalg.norm(b - a)
+    ys, xs = np.nonzero(s.flap)
+    on_line = a + float((np.array([xs.mean(), ys.mean()]) - a) @ t) * t  # the crease's point nearest the flap
+    crease = np.stack([on_line - 20 * t, on_line + 20 * t])
+    assert edge_on_crease(s, crease)
+    normal = np.array([-t[1], t[0]])
+    assert not edge_on_crease(s, crease + 12 * normal)  # parallel, but off the crease
+    rotated = np.stack([on_line - 20 * normal, on_line + 20 * normal])
+    assert not edge_on_crease(s, rotated)  # through the crease, but across it
+    assert not edge_on_crease(s, crease + 400 * t)  # on the fold line, far from the flap
+
+
 def test_undirected_angle() -> None:
     assert undirected_angle_deg(np.array([1.0, 0.0]), np.array([-1.0, 0.0])) == pytest.approx(0.0)
     assert undirected_angle_deg(np.array([1.0, 0.0]), np.array([1.0, 1.0])) == pytest.approx(45.0)
@@ -55,6 +82,17 @@ def test_summary_rows_and_table() -> None:
     improved = next(r for r in rows if r["method"] == "improved" and r["scene_type"] == "all")
     ok = sum(float(r["angle_deg"]) <= 20.0 for r in records if r["method"] == "improved")
     assert improved["direction_ok"] == ok / 2
+    near = sum(float(r["angle_deg"]) <= 45.0 for r in records if r["method"] == "improved")
+    assert improved["direction_45"] == near / 2 and improved["direction_45"] >= improved["direction_ok"]
+    crease = [float(r["crease_edge"]) for r in records if r["method"] == "improved"]
+    assert improved["crease_edge"] == sum(crease) / 2 and all(c in (0.0, 1.0) for c in crease)
+    assert "crease edge chosen %" in table.splitlines()[0] and "IoU gain over do-nothing" in table.splitlines()[0]
+
+
+def test_axis_folds_are_their_own_rows() -> None:
+    records = run_benchmark(1, seed=0, scene_types=["towel_single", "tee_axis"], methods=("do-nothing",))
+    assert [r["geometry"] for r in records] == ["random", "axis"]
+    assert {r["geometry"] for r in summarise(records, "geometry")} == {"random", "axis", "all"}
 
 
 def test_cli_writes_metrics_and_table(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -67,6 +105,20 @@ def test_cli_writes_metrics_and_table(tmp_path: Path, capsys: pytest.CaptureFixt
     table = (tmp_path / "table.md").read_text()
     assert "| tee_single | paper | 1 |" in table and "| tee_single | paper | 1 |" in printed
     assert (tmp_path / "gallery_synthetic.png").stat().st_size > 10_000
+
+
+def test_cli_rewrites_the_generated_doc_sections(tmp_path: Path) -> None:
+    docs = tmp_path / "docs"
+    docs.mkdir()
+    hand = "# Folds\n\nprose\n<!-- begin folds-synthetic -->\nold table\n<!-- end folds-synthetic -->\nmore prose\n"
+    (docs / "folds.md").write_text(hand)
+    assert main(["--n", "1", "--types", "towel_axis", "--methods", "do-nothing", "--no-real", "--out",
+                 str(tmp_path / "out"), "--docs", str(docs)]) == 0  # fmt: skip
+    text = (docs / "folds.md").read_text()
+    assert "old table" not in text and text.startswith("# Folds\n\nprose\n") and text.endswith("more prose\n")
+    assert "`cml-eval-folds --n 1 --seed 0 --no-real`: 1 records" in text
+    assert (tmp_path / "out" / "table.md").read_text() in text
+    assert (docs / "folds_gallery_synthetic.png").stat().st_size > 10_000
 
 
 def test_cli_rejects_unknown_scene_type(tmp_path: Path) -> None:

@@ -7,6 +7,7 @@ import pytest
 
 from cml.classic.folds import SCENE_TYPES, RenderConfig, generate_scene
 from cml.classic.folds.evaluate import score_detection, simulate_unfold
+from cml.classic.folds.scenes import AXIS_FOLDS
 from cml.metrics import iou
 
 
@@ -86,3 +87,24 @@ def test_rgb_is_white_table_and_coloured_cloth() -> None:
     assert table.mean() > 220
     cloth = s.rgb[s.garment].astype(np.float64)
     assert np.mean(cloth.max(axis=1) - cloth.min(axis=1)) > 30 or cloth.mean() < 120
+
+
+@pytest.mark.parametrize("scene_type", [t for t, spec in SCENE_TYPES.items() if spec.axis])
+def test_axis_folds_run_along_a_garment_axis(scene_type: str) -> None:
+    names = set()
+    for index in range(8):
+        s = generate_scene(scene_type, index, seed=0)
+        names.add(s.extras["fold"])
+        angle = float(s.extras["garment_angle_rad"])  # type: ignore[arg-type]
+        axis = np.array([np.cos(angle), np.sin(angle)])  # the outline's x axis on the table
+        deviation = np.degrees(np.arccos(min(1.0, abs(float(axis @ s.unfold_dir_m)))))
+        assert min(deviation, 90.0 - deviation) < 1e-6  # the fold line is parallel to one of the garment's axes
+        assert 0.05 < s.flap.sum() / s.unfolded.sum() < 0.55
+    garment = SCENE_TYPES[scene_type].garments[0]
+    assert names <= {f.name for f in AXIS_FOLDS[garment]} and len(names) >= 2
+
+
+def test_new_scene_types_leave_the_existing_scenes_unchanged() -> None:
+    # Each type draws from its own fixed stream, so adding types cannot reshuffle the others' scenes.
+    assert sorted(spec.stream for spec in SCENE_TYPES.values()) == list(range(len(SCENE_TYPES)))
+    assert SCENE_TYPES["towel_single"].stream == 5 and SCENE_TYPES["garment_double"].stream == 0

@@ -5,7 +5,8 @@
 - :class:`Column` and :func:`interval_table`: summary rows as a Markdown table (:mod:`cml.markdown`), each cell
   ``value [low, high]``;
 - :func:`montage` and :func:`write_png`: galleries of debug figures;
-- :func:`json_safe`: records and summaries as plain JSON (non-finite numbers become ``null``).
+- :func:`json_safe`: records and summaries as plain JSON (non-finite numbers become ``null``);
+- :func:`replace_block`: a document's generated section rewritten from a run.
 
 Pure numpy/OpenCV; nothing here knows a particular baseline.
 """
@@ -31,6 +32,7 @@ __all__ = [
     "median_with_interval",
     "montage",
     "rate_with_interval",
+    "replace_block",
     "resize_to_width",
     "write_png",
 ]
@@ -135,3 +137,20 @@ def json_safe(obj: object) -> object:
     if isinstance(obj, np.generic):
         return json_safe(obj.item())
     return obj
+
+
+# ------------------------------------------------------------------------------------------------------ docs
+def replace_block(text: str, name: str, content: str) -> str:
+    """``text`` with the lines between ``<!-- begin NAME -->`` and ``<!-- end NAME -->`` replaced by ``content``.
+
+    How a document quotes a run: the figures between the markers are written by the run, never by hand.
+
+    Raises:
+        ValueError: when the markers are missing, repeated or out of order.
+    """
+    begin, end = f"<!-- begin {name} -->", f"<!-- end {name} -->"
+    if text.count(begin) != 1 or text.count(end) != 1 or text.index(begin) > text.index(end):
+        raise ValueError(f"replace_block: need exactly one {begin!r} followed by one {end!r}")
+    head, rest = text.split(begin)
+    _, tail = rest.split(end)
+    return f"{head}{begin}\n{content.strip(chr(10))}\n{end}{tail}"

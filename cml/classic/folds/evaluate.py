@@ -3,13 +3,21 @@
 Synthetic benchmark (scenes of :mod:`cml.classic.folds.scenes`, every metric on the table plane, in metres):
 
 - angular error: angle between the detected unfold direction (pick towards place) and the true one (degrees),
-  and the share of scenes where it is at most ``DIRECTION_OK_DEG`` (20 deg);
+  and the shares of scenes where it is at most ``DIRECTION_OK_DEG`` (20 deg) and ``DIRECTION_WIDE_DEG`` (45 deg);
+- crease edge: the chosen polygon edge lies along the true crease (within ``CREASE_ANGLE_DEG`` of the true fold
+  line, its midpoint within ``CREASE_DIST_PX`` of that line and of the flap): the candidate-selection step was
+  right, whatever the pick and place did with it;
 - pick on flap: the pick pixel lies on the material moved by the last fold;
 - place error: distance from the place point to where the picked point belongs, i.e. the pick reflected across
   the true fold line (millimetres);
 - success: the simulated unfold restores at least 0.9 IoU with the unfolded garment. The simulation reflects
   the true flap about the perpendicular bisector of pick and place (the line a pick-and-place folds about) when
-  the pick is on the flap; a pick off the flap grasps the lower layer and moves nothing.
+  the pick is on the flap; a pick off the flap grasps the lower layer and moves nothing. This is strict: a
+  direction 5-20 deg off the truth already fails on most flaps, so the next two columns grade the near misses;
+- IoU after unfold, and its gain over doing nothing on the same scene (median; negative: the move made it worse).
+
+Rows per scene type (random-angle folds and the ``*_axis`` folds along a garment axis), per cloth thickness, and
+per fold geometry (``random`` / ``axis``).
 
 Rows: the paper's method, the improved variant, do-nothing (the folded garment as it is), and the paper's method
 with oracle segmentation (true garment mask and flap instead of steps 1-2); the improved variant with the same
@@ -42,6 +50,7 @@ import numpy as np
 from cml.classic.folds.config import FoldConfig, improved_config, paper_config
 from cml.classic.folds.improved import detect_folds_improved
 from cml.classic.folds.paper import detect_folds_paper
+from cml.classic.folds.preprocess import polygon_edges
 from cml.classic.folds.result import FoldDetection, draw_detection
 from cml.classic.folds.scenes import SCENE_TYPES, FoldScene, generate_scene, reflect_raster
 from cml.classic.report import (
@@ -51,13 +60,21 @@ from cml.classic.report import (
     median_with_interval,
     montage,
     rate_with_interval,
+    replace_block,
     write_png,
 )
+from cml.markdown import markdown_table
 from cml.metrics import iou
 
 SUCCESS_IOU = 0.9
 #: An unfold direction within this angle of the truth counts as right in the ``direction_ok`` column (degrees).
 DIRECTION_OK_DEG = 20.0
+#: The wider direction band of the ``direction_45`` column (degrees).
+DIRECTION_WIDE_DEG = 45.0
+#: The chosen polygon edge is the true crease edge when it is within this angle of the true fold line (degrees) ...
+CREASE_ANGLE_DEG = 10.0
+#: ... and its midpoint within this distance of the true fold line and of the flap (pixels).
+CREASE_DIST_PX = 8.0
 METHODS: tuple[str, ...] = ("paper", "improved", "do-nothing", "paper+oracle", "improved+oracle")
 
 
@@ -87,18 +104,61 @@ def simulate_unfold(scene: FoldScene, pick_px: np.ndarray, place_px: np.ndarray)
     return ((scene.count_folded - scene.count_flap) > 0) | moved
 
 
-def score_detection(scene: FoldScene, pick_px: np.ndarray | None, place_px: np.ndarray | None) -> dict[str, float]:
+def undirected_angle_deg(u: np.ndarray, v: np.ndarray) -> float:
+    """Angle between two lines with directions ``u`` and ``v`` (degrees in [0, 90])."""
+    c = abs(float(u @ v)) / max(float(np.linalg.norm(u) * np.linalg.norm(v)), 1e-12)
+    return math.degrees(math.acos(min(1.0, c)))
+
+
+def edge_on_crease(scene: FoldScene, edge_px: np.ndarray) -> bool:
+    """Whether a polygon edge ``(2, 2)`` (two image points) lies along the scene's true crease.
+
+    Within ``CREASE_ANGLE_DEG`` of the true fold line, with its midpoint within ``CREASE_DIST_PX`` of the line and
+    of the flap (the fold line runs on beyond the garment; the crease is where the flap meets it).
+    """
+    a, b = np.asarray(edge_px, np.float64)
+    p0, p1 = scene.fold_line_px.astype(np.float64)
+    tangent = (p1 - p0) / max(float(np.linalg.norm(p1 - p0)), 1e-12)
+    if undirected_angle_deg(b - a, tangent) > CREASE_ANGLE_DEG:
+        return False
+    mid = 0.5 * (a + b)
+    if abs(float((mid - p0) @ np.array([-tangent[1], tangent[0]]))) > CREASE_DIST_PX:
+        return False
+    to_flap = cv2.distanceTransform((~scene.flap).astype(np.uint8), cv2.DIST_L2, 3)
+    h, w = scene.flap.shape
+    x, y = int(np.clip(round(mid[0]), 0, w - 1)), int(np.clip(round(mid[1]), 0, h - 1))
+    return bool(to_flap[y, x] <= CREASE_DIST_PX)
+
+
+def chosen_edge(det: FoldDetection) -> np.ndarray:
+    """(2, 2) end points of the polygon edge a detection chose."""
+    a, b = polygon_edges(det.polygon)
+    edge = det.paths[det.chosen].edge
+    return np.stack([a[edge], b[edge]])
+
+
+def score_detection(
+    scene: FoldScene, pick_px: np.ndarray | None, place_px: np.ndarray | None, edge_px: np.ndarray | None = None
+) -> dict[str, float]:
     """Metrics of one pick-and-place (``None`` for do-nothing) on one scene.
 
+    Args:
+        scene: the ground truth.
+        pick_px: (2,) pick pixel, or ``None`` for do-nothing.
+        place_px: (2,) place pixel, or ``None``.
+        edge_px: optional (2, 2) polygon edge the detector chose (``crease_edge`` is NaN without it).
+
     Returns:
-        ``angle_deg`` (NaN for do-nothing), ``pick_on_flap`` (0/1), ``place_error_mm`` (NaN for do-nothing),
-        ``iou`` after the simulated unfold, ``success`` (0/1).
+        ``angle_deg`` (NaN for do-nothing), ``crease_edge`` (0/1, NaN when not given), ``pick_on_flap`` (0/1),
+        ``place_error_mm`` (NaN for do-nothing), ``iou`` after the simulated unfold, ``iou_gain`` (``iou`` minus
+        the do-nothing IoU of the scene), ``success`` (0/1).
     """
     unfolded = scene.count_unfolded > 0
+    nothing = iou(scene.count_folded > 0, unfolded)
+    crease = math.nan if edge_px is None else float(edge_on_crease(scene, edge_px))
     if pick_px is None or place_px is None:
-        value = iou(scene.count_folded > 0, unfolded)
-        return {"angle_deg": math.nan, "pick_on_flap": 0.0, "place_error_mm": math.nan, "iou": value,
-                "success": float(value >= SUCCESS_IOU)}  # fmt: skip
+        return {"angle_deg": math.nan, "crease_edge": crease, "pick_on_flap": 0.0, "place_error_mm": math.nan,
+                "iou": nothing, "iou_gain": 0.0, "success": float(nothing >= SUCCESS_IOU)}  # fmt: skip
     p, q = scene.pixel_to_table(np.stack([pick_px, place_px]))
     move = q - p
     n = scene.unfold_dir_m
@@ -108,9 +168,11 @@ def score_detection(scene: FoldScene, pick_px: np.ndarray | None, place_px: np.n
     value = iou(simulate_unfold(scene, pick_px, place_px), unfolded)
     return {
         "angle_deg": angle,
+        "crease_edge": crease,
         "pick_on_flap": float(_on(scene.flap, pick_px)),
         "place_error_mm": float(np.linalg.norm(q - target)) * 1e3,
         "iou": value,
+        "iou_gain": value - nothing,
         "success": float(value >= SUCCESS_IOU),
     }
 
@@ -151,8 +213,12 @@ def run_benchmark(
                 t0 = time.perf_counter()
                 det = dets[method](scene)
                 ms = (time.perf_counter() - t0) * 1e3
-                metrics = score_detection(scene, None if det is None else det.pick, None if det is None else det.place)
+                if det is None:
+                    metrics = score_detection(scene, None, None)
+                else:
+                    metrics = score_detection(scene, det.pick, det.place, chosen_edge(det))
                 records.append({"scene_type": scene_type, "index": index, "garment": scene.garment_kind,
+                                "geometry": SCENE_TYPES[scene_type].geometry, "fold": scene.extras["fold"],
                                 "thickness_mm": round(scene.thickness_m * 1e3, 3), "tilt_deg": scene.tilt_deg,
                                 "method": method, "ms": ms, **metrics})  # fmt: skip
     return records
@@ -167,12 +233,12 @@ def summarise(records: Sequence[dict[str, Any]], key: str = "scene_type") -> lis
     rows = []
     for (group, method), rs in groups.items():
         row: dict[str, Any] = {key: group, "method": method, "n": len(rs)}
-        for name in ("angle_deg", "place_error_mm", "iou"):
+        for name in ("angle_deg", "place_error_mm", "iou", "iou_gain"):
             row[name], row[name + "_ci"] = median_with_interval([float(r[name]) for r in rs])
         angles = np.array([float(r["angle_deg"]) for r in rs])
-        direction_ok = np.where(np.isfinite(angles), angles <= DIRECTION_OK_DEG, np.nan)
-        row["direction_ok"], row["direction_ok_ci"] = rate_with_interval(direction_ok)
-        for name in ("pick_on_flap", "success"):
+        for name, limit in (("direction_ok", DIRECTION_OK_DEG), ("direction_45", DIRECTION_WIDE_DEG)):
+            row[name], row[name + "_ci"] = rate_with_interval(np.where(np.isfinite(angles), angles <= limit, np.nan))
+        for name in ("crease_edge", "pick_on_flap", "success"):
             row[name], row[name + "_ci"] = rate_with_interval([float(r[name]) for r in rs])
         rows.append(row)
     order = {m: i for i, m in enumerate(METHODS)}
@@ -188,10 +254,13 @@ def summary_table(rows: Sequence[dict[str, Any]], key: str = "scene_type") -> st
         Column("n", "n", align="right"),
         Column("angle error ° (median)", "angle_deg", 1.0, 1),
         Column(f"direction ≤ {DIRECTION_OK_DEG:.0f}° %", "direction_ok", 100, 0),
+        Column(f"direction ≤ {DIRECTION_WIDE_DEG:.0f}° %", "direction_45", 100, 0),
+        Column("crease edge chosen %", "crease_edge", 100, 0),
         Column("pick on flap %", "pick_on_flap", 100, 0),
         Column("place error mm (median)", "place_error_mm", 1.0, 1),
         Column(f"success % (IoU ≥ {SUCCESS_IOU})", "success", 100, 0),
         Column("IoU after unfold (median)", "iou", 1.0, 2),
+        Column("IoU gain over do-nothing (median)", "iou_gain", 1.0, 2),
     ]
     return interval_table(rows, columns)
 
@@ -199,12 +268,6 @@ def summary_table(rows: Sequence[dict[str, Any]], key: str = "scene_type") -> st
 # --------------------------------------------------------------------------------------------- real captures
 def _inside(mask: np.ndarray, p: np.ndarray) -> bool:
     return _on(mask, p)
-
-
-def undirected_angle_deg(u: np.ndarray, v: np.ndarray) -> float:
-    """Angle between two lines with directions ``u`` and ``v`` (degrees in [0, 90])."""
-    c = abs(float(u @ v)) / max(float(np.linalg.norm(u) * np.linalg.norm(v)), 1e-12)
-    return math.degrees(math.acos(min(1.0, c)))
 
 
 def ctu_direction_in_colour(
@@ -234,8 +297,11 @@ def ctu_direction_in_colour(
     return d / max(float(np.linalg.norm(d)), 1e-12), iou(warped, ann > 0)
 
 
-def run_real(root: Path, out: Path, tile_px: int = 320) -> dict[str, Any]:
+def run_real(root: Path, out: Path, tile_px: int = 320, docs: Path | None = None) -> dict[str, Any]:
     """Both detectors on every UC3M capture and the CTU folded pants; gallery PNGs and checks.
+
+    Galleries ``gallery_real_{paper,improved}[_small].png`` under ``out``; with ``docs``, also the documentation's
+    ``folds_gallery_real.png`` (improved) and ``folds_gallery_real_paper.png`` there (160 px tiles).
 
     Returns:
         ``{"captures": [...per capture...], "all_pick_place_on_table": bool, "ctu": {...} | None}``; empty
@@ -289,13 +355,17 @@ def run_real(root: Path, out: Path, tile_px: int = 320) -> dict[str, Any]:
         for method, figs in tiles.items():
             for width, suffix in ((tile_px, ""), (200, "_small")):
                 write_png(out / f"gallery_real_{method}{suffix}.png", montage(figs, 6, width))
+            if docs is not None:
+                name = "folds_gallery_real.png" if method == "improved" else f"folds_gallery_real_{method}.png"
+                write_png(docs / name, montage(figs, 6, 160))
     all_ok = all(bool(r[m]["on_table"]) for r in captures for m in configs)
     return {"captures": captures, "all_pick_place_on_table": all_ok, "ctu": ctu_result}
 
 
-def synthetic_gallery(out: Path, seed: int = 0) -> None:
+def synthetic_gallery(out: Path, seed: int = 0, docs: Path | None = None) -> None:
     """One scene of each type: the paper's detection, the improved one, and the RGB view with the true flap outline
-    (red) and fold line (magenta); ``gallery_synthetic.png`` and a ``_small`` copy under ``out``."""
+    (red) and fold line (magenta); ``gallery_synthetic.png`` and a ``_small`` copy under ``out`` (and
+    ``folds_gallery_synthetic.png``, 180 px tiles, under ``docs``)."""
     tiles = []
     for scene_type in SCENE_TYPES:
         scene = generate_scene(scene_type, 0, seed)
@@ -312,6 +382,25 @@ def synthetic_gallery(out: Path, seed: int = 0) -> None:
     out.mkdir(parents=True, exist_ok=True)
     for width, suffix in ((320, ""), (200, "_small")):
         write_png(out / f"gallery_synthetic{suffix}.png", montage(tiles, 3, width))
+    if docs is not None:
+        write_png(docs / "folds_gallery_synthetic.png", montage(tiles, 3, 180))
+
+
+def real_summary(real: dict[str, Any]) -> str:
+    """The real-capture results as Markdown: captures, on-table check, clipped places, CTU angles table."""
+    captures = real["captures"]
+    clipped = {m: sum(bool(c[m]["place_clipped"]) for c in captures) for m in ("paper", "improved")}
+    lines = [f"Captures: {len(captures)}; every pick and every place on the table: "
+             f"{real['all_pick_place_on_table']}; places pulled back onto the table: paper {clipped['paper']}, "
+             f"improved {clipped['improved']}.", ""]  # fmt: skip
+    ctu = real.get("ctu")
+    if isinstance(ctu, dict):
+        n_lines = max(len(info["angle_to_fold_normals_deg"]) for info in ctu.values())
+        header = ["method", *(f"fold_{i + 1}" for i in range(n_lines)), "alignment IoU"]
+        body = [[m, *(f"{a:.1f}°" for a in info["angle_to_fold_normals_deg"]), f"{info['alignment_iou']:.2f}"]
+                for m, info in ctu.items()]  # fmt: skip
+        lines.append(markdown_table(header, body, align=["none"] + ["right"] * (len(header) - 1)))
+    return "\n".join(lines)
 
 
 # ------------------------------------------------------------------------------------------------------- CLI
@@ -325,6 +414,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--methods", nargs="*", default=list(METHODS), help="rows to evaluate")
     parser.add_argument("--no-real", action="store_true", help="skip the real captures")
     parser.add_argument("--data-root", type=Path, default=None, help="shared datasets (default cml.paths)")
+    parser.add_argument("--docs", type=Path, default=None,
+                        help="also rewrite DOCS/folds.md's generated sections and DOCS/folds_gallery_*.png")
     args = parser.parse_args(argv)
     if args.n < 1:
         parser.error("--n must be at least 1")
@@ -333,21 +424,23 @@ def main(argv: Sequence[str] | None = None) -> int:
             parser.error(f"unknown scene type {t!r}; known: {list(SCENE_TYPES)}")
     t0 = time.perf_counter()
     records = run_benchmark(args.n, args.seed, args.types, args.methods)
-    by_type = summarise(records, "scene_type")
-    by_thickness = summarise(records, "thickness_mm")
-    table = summary_table(by_type, "scene_type") + "\n" + summary_table(by_thickness, "thickness_mm")
+    summaries = {key: summarise(records, key) for key in ("scene_type", "thickness_mm", "geometry")}
+    table = "\n".join(summary_table(rows, key) for key, rows in summaries.items())
     print(table, end="")
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
+    docs: Path | None = args.docs
     result: dict[str, Any] = {"n_per_type": args.n, "seed": args.seed, "success_iou": SUCCESS_IOU,
-                              "by_scene_type": by_type, "by_thickness": by_thickness, "records": records}  # fmt: skip
-    synthetic_gallery(out, args.seed)
+                              "by_scene_type": summaries["scene_type"], "by_thickness": summaries["thickness_mm"],
+                              "by_geometry": summaries["geometry"], "records": records}  # fmt: skip
+    synthetic_gallery(out, args.seed, docs)
+    real: dict[str, Any] | None = None
     if not args.no_real:
         from cml.paths import shared_data_root
 
         root = args.data_root or shared_data_root()
         if root.exists():
-            real = run_real(root, out)
+            real = run_real(root, out, docs=docs)
             result["real"] = real
             ctu = real.get("ctu")
             print(f"\nreal captures: {len(real['captures'])}, pick and place on the table on every one: "
@@ -361,7 +454,17 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"\nreal captures skipped: {root} not found", file=sys.stderr)
     (out / "metrics.json").write_text(json.dumps(json_safe(result), indent=1))
     (out / "table.md").write_text(table)
-    print(f"\nwrote {out / 'metrics.json'} and {out / 'table.md'} ({time.perf_counter() - t0:.0f} s)")
+    seconds = time.perf_counter() - t0
+    if docs is not None:
+        doc = docs / "folds.md"
+        command = f"cml-eval-folds --n {args.n} --seed {args.seed}" + (" --no-real" if args.no_real else "")
+        header = f"`{command}`: {len(records)} records, {seconds:.0f} s on this machine."
+        text = replace_block(doc.read_text(), "folds-synthetic", f"{header}\n\n{table}")
+        if real is not None:
+            text = replace_block(text, "folds-real", real_summary(real))
+        doc.write_text(text)
+        print(f"rewrote the generated sections of {doc} and its galleries")
+    print(f"\nwrote {out / 'metrics.json'} and {out / 'table.md'} ({seconds:.0f} s)")
     return 0
 
 

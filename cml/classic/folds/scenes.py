@@ -2,7 +2,9 @@
 
 A garment silhouette (towel rectangle, tee, long-sleeved shirt or trousers polygon, in metres on the table) is
 rasterised into a layer-count map on the table plane (``raster_res_m`` per cell). A fold reflects every layer
-beyond a straight fold line onto the rest, stacked on top; a double fold folds the folded state again. Heights
+beyond a straight fold line onto the rest, stacked on top; a double fold folds the folded state again. The fold
+line is a random-angle line moving 15-40 % of the silhouette, or, for the ``*_axis`` scene types, one of the
+garment's :data:`AXIS_FOLDS` (sleeve, side, hem, cuff and leg folds, as people fold). Heights
 are ``thickness * layers`` plus a small cloth undulation. A pinhole camera (``fx = fy = 525`` px, 640x480) at
 0.7-1.0 m looks at the table from straight above (tilt <= 3 deg) or obliquely (tilt 15-30 deg, so the table
 plane is tilted in the depth map and perspective shears the garment); each ray is intersected with the table
@@ -41,22 +43,88 @@ GARMENT_SCALE_M: dict[str, float] = {"towel": 0.24, "tee": 0.25, "shirt": 0.21, 
 
 
 @dataclass(frozen=True)
+class AxisFold:
+    """A fold along a garment axis, as people fold, in the unit outline's frame (before scaling and rotation).
+
+    The fold line is ``{p : p @ normal = offset}`` with ``offset`` drawn uniformly from the range; the part with
+    ``p @ normal > offset`` folds over onto the rest. ``normal`` is an axis direction (the outline's x or y).
+    """
+
+    name: str
+    normal: tuple[float, float]
+    offset: tuple[float, float]
+
+
+#: The axis folds of each garment: towel ends and sides; tee and shirt sleeves (along the body side), sides
+#: (sleeve and a strip of the body, the first fold of the usual tee fold) and hems; trouser cuffs, knees (legs
+#: folded up) and legs (one leg onto the other along the centre line, which moves half the garment).
+AXIS_FOLDS: dict[str, tuple[AxisFold, ...]] = {
+    "towel": (
+        AxisFold("end", (1.0, 0.0), (0.25, 0.6)),
+        AxisFold("end", (-1.0, 0.0), (0.25, 0.6)),
+        AxisFold("side", (0.0, 1.0), (0.1, 0.35)),
+        AxisFold("side", (0.0, -1.0), (0.1, 0.35)),
+    ),
+    "tee": (
+        AxisFold("sleeve", (1.0, 0.0), (0.45, 0.55)),
+        AxisFold("sleeve", (-1.0, 0.0), (0.45, 0.55)),
+        AxisFold("side", (1.0, 0.0), (0.15, 0.3)),
+        AxisFold("side", (-1.0, 0.0), (0.15, 0.3)),
+        AxisFold("hem", (0.0, -1.0), (0.35, 0.6)),
+    ),
+    "shirt": (
+        AxisFold("sleeve", (1.0, 0.0), (0.45, 0.55)),
+        AxisFold("sleeve", (-1.0, 0.0), (0.45, 0.55)),
+        AxisFold("side", (1.0, 0.0), (0.15, 0.3)),
+        AxisFold("side", (-1.0, 0.0), (0.15, 0.3)),
+        AxisFold("hem", (0.0, -1.0), (0.35, 0.6)),
+    ),
+    "trousers": (
+        AxisFold("cuff", (0.0, -1.0), (0.8, 1.1)),
+        AxisFold("knee", (0.0, -1.0), (0.2, 0.5)),
+        AxisFold("leg", (1.0, 0.0), (-0.02, 0.02)),
+        AxisFold("leg", (-1.0, 0.0), (-0.02, 0.02)),
+    ),
+}
+
+
+@dataclass(frozen=True)
 class SceneType:
-    """A family of scenes: which garments, how many folds, which view."""
+    """A family of scenes: which garments, how many folds, which view, which fold geometry.
+
+    Attributes:
+        garments: drawn uniformly per scene.
+        folds: folds applied one after the other (the last is the one to undo).
+        stream: the scene type's random stream id (fixed, so that adding a type never changes another's scenes).
+        oblique: tilted camera (``oblique_tilt_deg``) instead of straight down.
+        axis: the fold is one of the garment's :data:`AXIS_FOLDS`; otherwise a random-angle line moving
+            ``flap_fraction`` of the silhouette.
+    """
 
     garments: tuple[str, ...]
     folds: int
+    stream: int
     oblique: bool = False
+    axis: bool = False
+
+    @property
+    def geometry(self) -> str:
+        """``"axis"`` or ``"random"``: how the fold lines are drawn (a row of the evaluation)."""
+        return "axis" if self.axis else "random"
 
 
 SCENE_TYPES: dict[str, SceneType] = {
-    "towel_single": SceneType(("towel",), 1),
-    "towel_double": SceneType(("towel",), 2),
-    "tee_single": SceneType(("tee",), 1),
-    "shirt_single": SceneType(("shirt",), 1),
-    "trousers_single": SceneType(("trousers",), 1),
-    "garment_double": SceneType(("tee", "shirt", "trousers"), 2),
-    "oblique_single": SceneType(("towel", "tee", "shirt", "trousers"), 1, oblique=True),
+    "towel_single": SceneType(("towel",), 1, stream=5),
+    "towel_double": SceneType(("towel",), 2, stream=4),
+    "tee_single": SceneType(("tee",), 1, stream=3),
+    "shirt_single": SceneType(("shirt",), 1, stream=2),
+    "trousers_single": SceneType(("trousers",), 1, stream=6),
+    "garment_double": SceneType(("tee", "shirt", "trousers"), 2, stream=0),
+    "oblique_single": SceneType(("towel", "tee", "shirt", "trousers"), 1, stream=1, oblique=True),
+    "towel_axis": SceneType(("towel",), 1, stream=7, axis=True),
+    "tee_axis": SceneType(("tee",), 1, stream=8, axis=True),
+    "shirt_axis": SceneType(("shirt",), 1, stream=9, axis=True),
+    "trousers_axis": SceneType(("trousers",), 1, stream=10, axis=True),
 }
 #: Cloth thickness per layer, cycled by scene index (index % 3).
 THICKNESSES_M: tuple[float, ...] = (0.001, 0.002, 0.003)
@@ -126,6 +194,8 @@ class FoldScene:
         thickness_m: cloth thickness per layer.
         tilt_deg: camera tilt from vertical.
         raster_origin_m: (2,) table coordinates of raster cell (0, 0); raster_res_m: cell size.
+        extras: ``"fold"``, the last fold's :class:`AxisFold` name (``"random"`` for a random-angle fold), and
+            ``"garment_angle_rad"``, the rotation of the garment's outline on the table.
     """
 
     depth_mm: np.ndarray
@@ -241,7 +311,8 @@ class _Folded:
 
     ``count``/``moved``/``prev``: (Hr, Wr) int16 layer counts after the last fold, moved by it, before it;
     ``point`` (col, row) and unit ``normal`` of the last fold line on the raster; ``origin`` (2,) table metres of
-    cell (0, 0).
+    cell (0, 0); ``fold``: the last fold's :class:`AxisFold` name or ``"random"``; ``angle_rad``: the garment's
+    rotation on the table.
     """
 
     count: np.ndarray
@@ -250,6 +321,8 @@ class _Folded:
     point: np.ndarray
     normal: np.ndarray
     origin: np.ndarray
+    fold: str
+    angle_rad: float
 
 
 def _lay_out_and_fold(
@@ -269,19 +342,30 @@ def _lay_out_and_fold(
         angle = rng.uniform(0.0, 2.0 * np.pi)
         rot = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
         scale = GARMENT_SCALE_M[kind] * rng.uniform(0.85, 1.15) * shrink
-        outline = GARMENT_OUTLINES[kind] * scale
+        stretch = np.array([scale, scale])  # per-axis scale of the unit outline (a towel's aspect varies)
         if kind == "towel":
-            outline = outline * np.array([1.0, rng.uniform(0.6, 1.2)])
-        outline = outline - outline.mean(axis=0)
-        poly_m = outline @ rot.T + rng.uniform(-0.04, 0.04, 2)
+            stretch[1] *= rng.uniform(0.6, 1.2)
+        outline = GARMENT_OUTLINES[kind] * stretch
+        centre = outline.mean(axis=0)
+        outline = outline - centre
+        shift = rng.uniform(-0.04, 0.04, 2)
+        poly_m = outline @ rot.T + shift
         count = np.zeros((hr, wr), np.int16)
         cv2.fillPoly(count, [np.round((poly_m - origin) / res * 16).astype(np.int32)], 1, cv2.LINE_8, shift=4)
         moved = np.zeros_like(count)
         prev = count
         point = normal = np.zeros(2)
+        fold_name = "random"
         for _ in range(spec.folds):
             prev = count
-            point, normal = _choose_fold(count, rng, cfg.flap_fraction)
+            if spec.axis:
+                fold = AXIS_FOLDS[kind][int(rng.integers(len(AXIS_FOLDS[kind])))]
+                fold_name = fold.name
+                n_unit = np.array(fold.normal)
+                on_line_m = (n_unit * rng.uniform(*fold.offset) * stretch - centre) @ rot.T + shift
+                point, normal = (on_line_m - origin) / res, rot @ n_unit  # axis normals survive the stretch
+            else:
+                point, normal = _choose_fold(count, rng, cfg.flap_fraction)
             count, moved = fold_raster(count, point, normal)
         rows, cols = np.nonzero((count > 0) | (prev > 0))
         uv = _project(origin + np.stack([cols[::50], rows[::50]], axis=1) * res, k, r, c)
@@ -291,7 +375,7 @@ def _lay_out_and_fold(
         ):
             break
         shrink *= 0.95
-    return _Folded(count, moved, prev, point, normal, origin)
+    return _Folded(count, moved, prev, point, normal, origin, fold_name, float(angle))
 
 
 def _cloth_surface(rng: np.random.Generator, count: np.ndarray, thickness_m: float, cfg: RenderConfig) -> np.ndarray:
@@ -408,8 +492,7 @@ def generate_scene(
         raise ValueError(f"generate_scene: unknown scene_type {scene_type!r}; known: {sorted(SCENE_TYPES)}")
     cfg = config or RenderConfig()
     spec = SCENE_TYPES[scene_type]
-    type_id = sorted(SCENE_TYPES).index(scene_type)
-    rng = np.random.default_rng([seed, type_id, index])
+    rng = np.random.default_rng([seed, spec.stream, index])
     kind = spec.garments[int(rng.integers(len(spec.garments)))]
     thickness = THICKNESSES_M[index % len(THICKNESSES_M)]
 
@@ -449,4 +532,5 @@ def generate_scene(
         tilt_deg=float(tilt),
         raster_origin_m=folded.origin,
         raster_res_m=cfg.raster_res_m,
+        extras={"fold": folded.fold, "garment_angle_rad": folded.angle_rad},
     )
