@@ -55,9 +55,10 @@ class AxisFold:
     offset: tuple[float, float]
 
 
-#: The axis folds of each garment: towel ends and sides; tee and shirt sleeves (along the body side), sides
-#: (sleeve and a strip of the body, the first fold of the usual tee fold) and hems; trouser cuffs, knees (legs
-#: folded up) and legs (one leg onto the other along the centre line, which moves half the garment).
+#: The axis folds of each garment: towel ends and sides; tee and shirt sides (sleeve and a strip of the body,
+#: the first fold of the usual tee fold) and hems; shirt sleeves (along the body side); trouser cuffs, knees (legs
+#: folded up) and legs (one leg onto the other along the centre line, which moves half the garment). A tee's short
+#: sleeve alone is left out: it moves about 8 % of the area, so doing nothing already scores IoU >= 0.9.
 AXIS_FOLDS: dict[str, tuple[AxisFold, ...]] = {
     "towel": (
         AxisFold("end", (1.0, 0.0), (0.25, 0.6)),
@@ -66,8 +67,6 @@ AXIS_FOLDS: dict[str, tuple[AxisFold, ...]] = {
         AxisFold("side", (0.0, -1.0), (0.1, 0.35)),
     ),
     "tee": (
-        AxisFold("sleeve", (1.0, 0.0), (0.45, 0.55)),
-        AxisFold("sleeve", (-1.0, 0.0), (0.45, 0.55)),
         AxisFold("side", (1.0, 0.0), (0.15, 0.3)),
         AxisFold("side", (-1.0, 0.0), (0.15, 0.3)),
         AxisFold("hem", (0.0, -1.0), (0.35, 0.6)),
