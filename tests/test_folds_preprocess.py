@@ -28,6 +28,7 @@ def test_depth_units_detected_by_dtype() -> None:
     m2, valid2 = depth_to_metres(f)
     assert m2[1, 1] == pytest.approx(0.85) and not valid2[0, 1]
 
+
 def test_depth_bad_input_errors_name_the_problem() -> None:
     with pytest.raises(TypeError, match="int32"):
         depth_to_metres(np.ones((20, 30), np.int32))
@@ -35,6 +36,7 @@ def test_depth_bad_input_errors_name_the_problem() -> None:
         depth_to_metres(np.full((20, 30), 850.0, np.float32))  # millimetres passed as float
     with pytest.raises(ValueError, match="2-D"):
         depth_to_metres(np.ones((2, 20, 30), np.uint16))
+
 
 def test_table_plane_recovered_under_tilt_and_a_garment() -> None:
     h, w = 120, 160
@@ -49,6 +51,7 @@ def test_table_plane_recovered_under_tilt_and_a_garment() -> None:
     assert np.abs(height[:20]).max() < 2e-4
     assert np.median(height[40:80, 50:110]) == pytest.approx(0.006, abs=3e-4)
 
+
 def test_polygon_is_closed_and_follows_the_mask() -> None:
     mask = np.zeros((100, 120), bool)
     mask[20:80, 30:100] = True
@@ -58,11 +61,13 @@ def test_polygon_is_closed_and_follows_the_mask() -> None:
     assert np.allclose(b[-1], a[0])  # the last edge closes the polygon
     assert set(np.round(poly[:, 0]).astype(int)) == {30, 99}
 
+
 def test_sample_line_handles_vertical_paths() -> None:
     ramp = np.tile(np.arange(50, dtype=np.float32)[:, None], (1, 10))
     vals = sample_line(ramp, np.array([5.0, 10.0]), np.array([5.0, 40.0]), 2.0)
     assert vals[0] == pytest.approx(10) and vals[-1] == pytest.approx(40)
     assert np.all(np.diff(vals) > 0)
+
 
 def test_plane_reflection_is_a_mirror_on_a_fronto_parallel_table() -> None:
     coef = np.array([0.0, 0.0, 1.0 / 0.8])

@@ -16,6 +16,7 @@ from typing import Literal
 
 Background = Literal["auto", "hsv", "depth"]
 HeightSource = Literal["raw", "plane"]
+MarkerRule = Literal["low_gradient", "bands"]
 
 
 @dataclass(frozen=True)
@@ -42,14 +43,21 @@ class FoldConfig:
         min_garment_frac: the garment must cover at least this fraction of the image, else detection falls back
             to the highest part of the scene (so the detector always answers).
         rdp_epsilon_frac: Ramer-Douglas-Peucker tolerance as a fraction of the contour perimeter.
-        min_edge_px: polygon edges shorter than this are not fold-axis candidates (pixels).
+        min_edge_px: polygon edges shorter than this are not fold-axis candidates (pixels). Not in the paper,
+            whose every polygon edge is a candidate: 0 (the default) keeps them all; 12 was this package's earlier
+            default, which dropped the short edges RDP leaves at corners.
         height_source: ``"raw"``: the grayscale height map is the inverted depth normalised inside the garment
             (the paper; a tilted table shows as a height ramp); ``"plane"``: height above the fitted table plane.
         gray_percentiles: the raw grayscale map maps these depth percentiles inside the garment to 255 and 0.
         median_px: median filter on the grayscale map before watershed and path sampling (pixels, odd).
-        watershed_levels: number of grey levels whose flat areas seed the watershed markers.
-        marker_erode_px: erosion of each level set before it becomes a marker (pixels; keeps markers off steps).
-        min_marker_px: connected level-set areas smaller than this are not markers (pixels).
+        watershed_markers: how the paper's watershed is seeded: ``"low_gradient"``, the connected areas where the
+            grey map's gradient is at most ``marker_max_gradient``, or ``"bands"``, the flat areas of
+            ``watershed_levels`` grey-level bands (this package's earlier rule).
+        marker_max_gradient: low-gradient markers: largest gradient magnitude of the grey map (grey levels per
+            pixel, after a 1 px Gaussian) inside a marker.
+        watershed_levels: band markers: number of grey-level bands.
+        marker_erode_px: erosion of each marker area before it becomes a marker (pixels; keeps markers off steps).
+        min_marker_px: connected marker areas smaller than this are not markers (pixels).
         min_region_frac: regions smaller than this fraction of the garment are noise and cannot be the fold.
         path_step_px: sampling step of the candidate paths (pixels).
         smooth_px: box size of the mask-aware height smoothing of the improved variant (pixels, odd).
@@ -81,10 +89,12 @@ class FoldConfig:
     close_px: int = 7
     min_garment_frac: float = 0.01
     rdp_epsilon_frac: float = 0.01
-    min_edge_px: float = 12.0
+    min_edge_px: float = 0.0
     height_source: HeightSource = "raw"
     gray_percentiles: tuple[float, float] = (1.0, 99.0)
     median_px: int = 5
+    watershed_markers: MarkerRule = "low_gradient"
+    marker_max_gradient: float = 8.0
     watershed_levels: int = 8
     marker_erode_px: int = 3
     min_marker_px: int = 30
@@ -104,6 +114,10 @@ class FoldConfig:
     def __post_init__(self) -> None:
         if self.background not in ("auto", "hsv", "depth"):
             raise ValueError(f"FoldConfig.background must be 'auto', 'hsv' or 'depth', got {self.background!r}")
+        if self.watershed_markers not in ("low_gradient", "bands"):
+            raise ValueError(
+                f"FoldConfig.watershed_markers must be 'low_gradient' or 'bands', got {self.watershed_markers!r}"
+            )
         if self.height_source not in ("raw", "plane"):
             raise ValueError(f"FoldConfig.height_source must be 'raw' or 'plane', got {self.height_source!r}")
         for name in ("median_px", "smooth_px"):

@@ -5,12 +5,22 @@ Method ("Towards Robotic Garment Folding: A Vision Approach for Fold Detection")
 1. Background removal (HSV saturation/value on a white table, or the fitted table plane from depth); the garment
    contour approximated by a closed Ramer-Douglas-Peucker polygon; every polygon edge is a candidate fold axis.
    (The front end shared with the improved variant: :mod:`cml.classic.folds.front_end`.)
-2. Depth as a grayscale height map; watershed into regions of similar height; the region with the highest mean
-   is the fold (the flap lying on top).
+2. Depth as a grayscale height map; watershed into regions of similar height, seeded (as the authors' code does)
+   from the areas where the map's gradient is low; the region with the highest mean is the fold (the flap lying
+   on top).
 3. Paths from that region's centroid to every edge midpoint; bumpiness ``B = sum_i |path(i) - path(i-1)|`` of
-   each path's height profile; the lowest ``B`` is the unfold direction.
+   each path's profile, sampled, as in the authors' code, on the labelled watershed image where every region
+   carries its mean height, with the samples on the background dropped and only the paths that cross the
+   garment contour once kept; the lowest ``B`` is the unfold direction (ties: the longest edge, see
+   :func:`choose_path`).
 4. Pick: where that line crosses the highest region's border, the crossing farthest from the garment border.
    Place: the pick reflected through the point where the line meets the garment edge.
+
+Earlier versions of this module departed from the authors' implementation in four places, each now gone or an
+option: the profile was the per-pixel grey map with the background at 0 (so a path ending at the crease paid
+the flap's height on its last samples), ties went to the lowest edge index (so the answer depended on where
+the polygon started), markers were the flat areas of 8 grey-level bands (``watershed_markers="bands"``), and
+edges under 12 px were skipped (``min_edge_px``, default 0).
 
 Usage::
 
@@ -25,7 +35,7 @@ import numpy as np
 
 from cml.classic.folds.config import FoldConfig, paper_config
 from cml.classic.folds.front_end import Frame, StageTimer, finish, front_end
-from cml.classic.folds.preprocess import masked_box_mean, polygon_edges, sample_line
+from cml.classic.folds.preprocess import masked_box_mean, polygon_edges
 from cml.classic.folds.result import CandidatePath, FoldDetection
 
 
@@ -52,21 +62,33 @@ def grayscale_height(frame: Frame, config: FoldConfig) -> np.ndarray:
     return gray
 
 
-def watershed_regions(gray: np.ndarray, garment: np.ndarray, config: FoldConfig) -> np.ndarray:
-    """Step 2b: (H, W) int32 labels 1..R of regions of similar height inside the garment (0 outside).
+def _marker_areas(gray: np.ndarray, inner: np.ndarray, config: FoldConfig) -> list[np.ndarray]:
+    """Candidate marker areas ((H, W) uint8 masks inside ``inner``), before erosion and the size filter."""
+    if config.watershed_markers == "bands":
+        band = (gray.astype(np.int32) * config.watershed_levels) // 256
+        return [((band == level) & inner).astype(np.uint8) for level in range(config.watershed_levels)]
+    smooth = cv2.GaussianBlur(gray.astype(np.float32), (0, 0), 1.0)
+    gx = cv2.Sobel(smooth, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(smooth, cv2.CV_32F, 0, 1, ksize=3)
+    magnitude = np.hypot(gx, gy) / 8.0  # a 3x3 Sobel sums 8 weights: grey levels per pixel
+    return [((magnitude <= config.marker_max_gradient) & inner).astype(np.uint8)]
 
-    Markers are the eroded flat areas of ``watershed_levels`` grey-level bands (connected pieces of at least
-    ``min_marker_px`` pixels); OpenCV's watershed floods the rest; boundary pixels join a neighbouring region.
+
+def watershed_markers(gray: np.ndarray, garment: np.ndarray, config: FoldConfig) -> np.ndarray:
+    """Step 2b, seeds: (H, W) int32, 1 outside the garment (dilated by a pixel), 2.. one label per marker, 0 to flood.
+
+    ``watershed_markers="low_gradient"`` (the authors' seeding): the areas where the grey map is flat, i.e. its
+    gradient is at most ``marker_max_gradient``; ``"bands"``: the flat areas of ``watershed_levels`` grey-level
+    bands. Either way each area is eroded by ``marker_erode_px`` (so seeds stay off the steps between heights) and
+    every connected piece of at least ``min_marker_px`` pixels is one marker; without any, the eroded garment is
+    one.
     """
-    h, w = gray.shape
-    markers = np.zeros((h, w), np.int32)
+    markers = np.zeros(gray.shape, np.int32)
     outside = cv2.dilate((~garment).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
     erode_k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * config.marker_erode_px + 1,) * 2)
     inner = cv2.erode(garment.astype(np.uint8), erode_k) > 0
-    band = (gray.astype(np.int32) * config.watershed_levels) // 256
     next_label = 2
-    for level in range(config.watershed_levels):
-        sel = ((band == level) & inner).astype(np.uint8)
+    for sel in _marker_areas(gray, inner, config):
         if config.marker_erode_px > 0:
             sel = cv2.erode(sel, erode_k)
         n, lab, stats, _ = cv2.connectedComponentsWithStats(sel, connectivity=8)
@@ -81,6 +103,16 @@ def watershed_regions(gray: np.ndarray, garment: np.ndarray, config: FoldConfig)
     markers[outside] = 1
     if next_label == 2:
         markers[inner] = 2
+    return markers
+
+
+def watershed_regions(gray: np.ndarray, garment: np.ndarray, config: FoldConfig) -> np.ndarray:
+    """Step 2b: (H, W) int32 labels 1..R of regions of similar height inside the garment (0 outside).
+
+    OpenCV's watershed floods the grey map from :func:`watershed_markers`; boundary pixels join a neighbouring
+    region, and garment pixels the background flood reached join the region next to them.
+    """
+    markers = watershed_markers(gray, garment, config)
     flooded = cv2.watershed(cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR), markers)
     border = flooded == -1
     if border.any():
@@ -125,33 +157,86 @@ def highest_region(
     return means, labels == best
 
 
+def region_mean_image(regions: np.ndarray, region_heights: np.ndarray) -> np.ndarray:
+    """The labelled watershed image with every region carrying its mean height: (H, W) float32 (0 outside).
+
+    Args:
+        regions: (H, W) int32 labels, 0 outside the garment, 1..R regions.
+        region_heights: (R,) mean height of each region (``region_heights[r - 1]`` for label ``r``).
+    """
+    lut = np.concatenate([[0.0], np.asarray(region_heights, np.float64)]).astype(np.float32)
+    return lut[regions]
+
+
+def _lookup(image: np.ndarray, pts: np.ndarray, fill: float | bool) -> np.ndarray:
+    """``image`` at the nearest pixel of each point ``pts (M, 2)``; ``fill`` outside the image: (M,)."""
+    h, w = image.shape
+    xi, yi = np.round(pts[:, 0]).astype(int), np.round(pts[:, 1]).astype(int)
+    inside = (xi >= 0) & (xi < w) & (yi >= 0) & (yi < h)
+    out = np.full(len(pts), fill, dtype=image.dtype)
+    out[inside] = image[yi[inside], xi[inside]]
+    return out
+
+
 def bumpiness_paths(
-    start: np.ndarray, polygon: np.ndarray, height: np.ndarray, config: FoldConfig
+    start: np.ndarray, polygon: np.ndarray, profile_image: np.ndarray, garment: np.ndarray, config: FoldConfig
 ) -> list[CandidatePath]:
-    """Step 3: one path per polygon edge (edges shorter than ``min_edge_px`` skipped unless all are short),
-    from ``start`` to the edge midpoint, scored by ``B = sum |h(i) - h(i-1)|`` sampled every ``path_step_px``."""
+    """Step 3: one path per polygon edge, from ``start`` to the edge midpoint, scored by its bumpiness.
+
+    The path is sampled every ``path_step_px`` (nearest pixel) on ``profile_image``, the region-mean watershed
+    image (:func:`region_mean_image`): samples that fall on the background (off ``garment``) are dropped, and
+    ``B = sum |h(i) - h(i-1)|`` runs over the rest. A path that crosses the garment contour more than once (it
+    leaves the garment and comes back, e.g. across the gap between two legs) is no candidate; when that leaves
+    none, every path is kept. Edges shorter than ``min_edge_px`` are skipped unless all are (0: none is).
+
+    Returns:
+        The candidates in polygon-edge order (``edge`` is the polygon edge index).
+    """
     a, b = polygon_edges(polygon)
     lengths = np.linalg.norm(b - a, axis=1)
     use = lengths >= config.min_edge_px
     if not use.any():
         use[:] = True
-    paths = []
+    kept: list[CandidatePath] = []
+    crossing: list[CandidatePath] = []
     for i in np.flatnonzero(use):
         mid = (0.5 * (a[i] + b[i])).astype(np.float32)
-        profile = sample_line(height, start, mid, config.path_step_px)
-        paths.append(CandidatePath(start.astype(np.float32), mid, int(i), float(np.abs(np.diff(profile)).sum())))
-    return paths
+        n = max(int(np.ceil(float(np.linalg.norm(mid - start)) / config.path_step_px)) + 1, 2)
+        t = np.linspace(0.0, 1.0, n)[:, None]
+        pts = start[None, :] + t * (mid - start)[None, :]
+        on_garment = _lookup(garment, pts, False)
+        profile = _lookup(profile_image, pts, 0.0)[on_garment]
+        score = float(np.abs(np.diff(profile.astype(np.float64))).sum()) if len(profile) > 1 else 0.0
+        path = CandidatePath(start.astype(np.float32), mid, int(i), score)
+        crossings = int(np.count_nonzero(on_garment[1:] != on_garment[:-1]))
+        (kept if crossings <= 1 else crossing).append(path)
+    return kept or sorted(crossing, key=lambda p: p.edge)
+
+
+def choose_path(paths: list[CandidatePath], polygon: np.ndarray, tie_tol: float = 1e-3) -> int:
+    """Index into ``paths`` of the lowest bumpiness; the tie rule decides between equal scores.
+
+    Tie rule (within ``tie_tol`` grey levels of the lowest ``B``): the path to the longest polygon edge, then the
+    edge midpoint with the smallest ``(x, y)``. It depends on the edges, not on where the polygon starts or
+    which way it runs. The rule matters: a path to a flap side runs along the crease without leaving the flap
+    and ties with the path to the crease (both ``B = 0`` on a clean region-mean image); the crease spans the
+    whole width of the fold, a side only its own part of the outline.
+    """
+    a, b = polygon_edges(polygon)
+    scores = np.array([p.score for p in paths])
+    tied = [k for k in range(len(paths)) if scores[k] <= scores.min() + tie_tol]
+
+    def key(k: int) -> tuple[float, float, float]:
+        edge = paths[k].edge
+        mid = 0.5 * (a[edge] + b[edge])
+        return (-round(float(np.linalg.norm(b[edge] - a[edge])), 6), round(float(mid[0]), 6), round(float(mid[1]), 6))
+
+    return min(tied, key=key)
 
 
 def _march(mask: np.ndarray, origin: np.ndarray, unit: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Membership of ``mask`` at ``origin + t * unit`` (False outside the image): (M,) bool."""
-    h, w = mask.shape
-    pts = origin[None, :] + t[:, None] * unit[None, :]
-    xi, yi = np.round(pts[:, 0]).astype(int), np.round(pts[:, 1]).astype(int)
-    inside = (xi >= 0) & (xi < w) & (yi >= 0) & (yi < h)
-    out = np.zeros(len(t), bool)
-    out[inside] = mask[yi[inside], xi[inside]]
-    return out
+    return _lookup(mask, origin[None, :] + t[:, None] * unit[None, :], False)
 
 
 def paper_pick_place(
@@ -225,8 +310,9 @@ def detect_folds_paper(
     timer.lap("watershed")
     ys, xs = np.nonzero(flap if flap.any() else frame.garment)
     centre = np.array([xs.mean(), ys.mean()], np.float32)
-    paths = bumpiness_paths(centre, frame.polygon, gray.astype(np.float32), config)
-    chosen = int(np.argmin([p.score for p in paths]))
+    profile_image = region_mean_image(regions, region_heights)
+    paths = bumpiness_paths(centre, frame.polygon, profile_image, frame.garment, config)
+    chosen = choose_path(paths, frame.polygon)
     timer.lap("paths")
     pick, place, edge_point = paper_pick_place(centre, paths[chosen].end, flap, frame.garment)
     unit = paths[chosen].end - centre

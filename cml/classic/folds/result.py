@@ -112,8 +112,8 @@ def draw_detection(det: FoldDetection, depth_m: np.ndarray | None = None, title:
         d = d / np.linalg.norm(d) * max(h, w)
         cv2.line(canvas, _pt(a - d), _pt(a + d), (255, 0, 255), 1, cv2.LINE_AA)
     cv2.arrowedLine(canvas, _pt(det.pick), _pt(det.place), (0, 255, 255), 2, cv2.LINE_AA, tipLength=0.08)
-    cv2.circle(canvas, _pt(det.pick), 6, (255, 0, 0), -1, cv2.LINE_AA)
     cv2.circle(canvas, _pt(det.place), 6, (0, 0, 255), -1, cv2.LINE_AA)
+    cv2.circle(canvas, _pt(det.pick), 6, (255, 0, 0), -1, cv2.LINE_AA)  # on top: visible when the place is near
     if title:
         cv2.putText(canvas, title, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 3, cv2.LINE_AA)
         cv2.putText(canvas, title, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 1, cv2.LINE_AA)
