@@ -21,7 +21,12 @@ import numpy as np
 
 from cml.classic.folds.config import FoldConfig, improved_config
 from cml.classic.folds.front_end import StageTimer, finish, front_end
-from cml.classic.folds.preprocess import masked_box_mean, polygon_edges, reflect_across_line_on_plane
+from cml.classic.folds.preprocess import (
+    lookup_nearest,
+    masked_box_mean,
+    polygon_edges,
+    reflect_across_line_on_plane,
+)
 from cml.classic.folds.result import CandidatePath, FoldDetection
 
 
@@ -75,16 +80,6 @@ def two_layer_flap(
     return regions, heights, flap
 
 
-def _lookup(mask: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """``mask`` at float points ``pts (..., 2)`` (nearest pixel; False outside the image)."""
-    h, w = mask.shape
-    xi, yi = np.round(pts[..., 0]).astype(int), np.round(pts[..., 1]).astype(int)
-    inside = (xi >= 0) & (xi < w) & (yi >= 0) & (yi < h)
-    out = np.zeros(pts.shape[:-1], bool)
-    out[inside] = mask[yi[inside], xi[inside]]
-    return out
-
-
 def crease_scores(
     polygon: np.ndarray, flap: np.ndarray, garment: np.ndarray, config: FoldConfig, samples: int = 24
 ) -> tuple[list[CandidatePath], np.ndarray, np.ndarray, np.ndarray]:
@@ -111,7 +106,7 @@ def crease_scores(
     step = 2.0
     t = np.arange(0.0, config.crease_march_px, step)
     walk = base[:, :, None, :] + t[None, None, :, None] * inward[:, None, None, :]
-    on_flap = _lookup(flap, walk)
+    on_flap = lookup_nearest(flap, walk, False)
     # The flap touches the edge when it starts within crease_touch_px of it (smoothing rounds its border).
     n_touch = max(int(config.crease_touch_px // step) + 1, 1)
     touching: np.ndarray = np.asarray(on_flap[..., :n_touch].any(axis=2))
@@ -121,7 +116,7 @@ def crease_scores(
     exit_idx = np.argmax(left_flap, axis=2)
     exit_t = t[exit_idx]
     beyond = base + (exit_t[..., None] + 2.0 * step) * inward[:, None, :]
-    on_garment = _lookup(garment, beyond) & (exit_idx < len(t) - 1)
+    on_garment = lookup_nearest(garment, beyond, False) & (exit_idx < len(t) - 1)
     exit_dist = np.where(touching, exit_t, np.nan)
     exits_on_garment = touching & on_garment
     touch_frac = touching.mean(axis=1)

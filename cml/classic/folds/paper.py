@@ -35,7 +35,7 @@ import numpy as np
 
 from cml.classic.folds.config import FoldConfig, paper_config
 from cml.classic.folds.front_end import Frame, StageTimer, finish, front_end
-from cml.classic.folds.preprocess import masked_box_mean, polygon_edges
+from cml.classic.folds.preprocess import lookup_nearest, masked_box_mean, polygon_edges
 from cml.classic.folds.result import CandidatePath, FoldDetection
 
 
@@ -168,16 +168,6 @@ def region_mean_image(regions: np.ndarray, region_heights: np.ndarray) -> np.nda
     return lut[regions]
 
 
-def _lookup(image: np.ndarray, pts: np.ndarray, fill: float | bool) -> np.ndarray:
-    """``image`` at the nearest pixel of each point ``pts (M, 2)``; ``fill`` outside the image: (M,)."""
-    h, w = image.shape
-    xi, yi = np.round(pts[:, 0]).astype(int), np.round(pts[:, 1]).astype(int)
-    inside = (xi >= 0) & (xi < w) & (yi >= 0) & (yi < h)
-    out = np.full(len(pts), fill, dtype=image.dtype)
-    out[inside] = image[yi[inside], xi[inside]]
-    return out
-
-
 def bumpiness_paths(
     start: np.ndarray, polygon: np.ndarray, profile_image: np.ndarray, garment: np.ndarray, config: FoldConfig
 ) -> list[CandidatePath]:
@@ -204,8 +194,8 @@ def bumpiness_paths(
         n = max(int(np.ceil(float(np.linalg.norm(mid - start)) / config.path_step_px)) + 1, 2)
         t = np.linspace(0.0, 1.0, n)[:, None]
         pts = start[None, :] + t * (mid - start)[None, :]
-        on_garment = _lookup(garment, pts, False)
-        profile = _lookup(profile_image, pts, 0.0)[on_garment]
+        on_garment = lookup_nearest(garment, pts, False)
+        profile = lookup_nearest(profile_image, pts, 0.0)[on_garment]
         score = float(np.abs(np.diff(profile.astype(np.float64))).sum()) if len(profile) > 1 else 0.0
         path = CandidatePath(start.astype(np.float32), mid, int(i), score)
         crossings = int(np.count_nonzero(on_garment[1:] != on_garment[:-1]))
@@ -236,7 +226,7 @@ def choose_path(paths: list[CandidatePath], polygon: np.ndarray, tie_tol: float 
 
 def _march(mask: np.ndarray, origin: np.ndarray, unit: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Membership of ``mask`` at ``origin + t * unit`` (False outside the image): (M,) bool."""
-    return _lookup(mask, origin[None, :] + t[:, None] * unit[None, :], False)
+    return lookup_nearest(mask, origin[None, :] + t[:, None] * unit[None, :], False)
 
 
 def paper_pick_place(

@@ -243,6 +243,20 @@ def clip_to_mask(start: np.ndarray, end: np.ndarray, mask: np.ndarray) -> tuple[
     return pts[max(bad - 1, 0)].astype(np.float32), True
 
 
+def lookup_nearest(image: np.ndarray, pts: np.ndarray, fill: float | bool) -> np.ndarray:
+    """``image`` (H, W) at the nearest pixel of every point ``pts (..., 2)`` ``(x, y)``; ``fill`` outside the image.
+
+    Returns:
+        ``pts.shape[:-1]`` array of ``image``'s dtype.
+    """
+    h, w = image.shape
+    xi, yi = np.round(pts[..., 0]).astype(int), np.round(pts[..., 1]).astype(int)
+    inside = (xi >= 0) & (xi < w) & (yi >= 0) & (yi < h)
+    out = np.full(pts.shape[:-1], fill, dtype=image.dtype)
+    out[inside] = image[yi[inside], xi[inside]]
+    return out
+
+
 def sample_line(image: np.ndarray, start: np.ndarray, end: np.ndarray, step_px: float) -> np.ndarray:
     """Bilinear samples of ``image`` every ``step_px`` from ``start`` to ``end`` (both included): (M,) float32.
 
