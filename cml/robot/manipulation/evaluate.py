@@ -1,0 +1,314 @@
+"""``cml-eval-manipulation``: the paper's grid of initial states x garments x seeds, scored closed-loop in the
+garment world."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cml.errors import run_cli
+from cml.markdown import MISSING, markdown_table
+from cml.metrics import wilson_interval
+from cml.robot.interface import Workspace
+from cml.robot.manipulation.analysis import OnnxPerception, Perception
+from cml.robot.manipulation.config import OracleConfig, StretchConfig, load_config
+from cml.robot.manipulation.episode import run_episode
+from cml.robot.manipulation.oracle import OraclePerception
+from cml.robot.manipulation.templates import Template, load_templates
+from cml.robot.sim.garments import GARMENT_TYPES, make_garment
+from cml.robot.sim.scene import CameraSpec
+from cml.robot.sim.states import LAYER_M, apply_folds, jitter_fold, state_folds
+from cml.robot.sim.world import GarmentWorld
+
+#: The robot camera of the episodes: the simulator's ``top`` camera.
+TOP_CAMERA = CameraSpec("top", (0.0, 0.0, 1.45), (0.0, 0.0, 0.0), 45.0)
+
+
+#: The motion check of the episodes: the default box, except that the floor is 1 cm below the table top. Cloth in
+#: contact rests with its vertex centres up to about 1 mm below ``z = 0`` (the 2 mm collision radius is soft), and the
+#: default floor (``z >= 0``) refused the path from such a grasped vertex.
+EPISODE_WORKSPACE = Workspace(min_xyz_m=(-0.6, -0.6, -0.01))
+
+
+def build_world(garment: str, spacing_m: float = 0.05, camera: CameraSpec = TOP_CAMERA) -> GarmentWorld:
+    """A garment world with only the robot camera, :data:`EPISODE_WORKSPACE` and a 4 cm grasp radius (the 5 cm
+    mesh leaves outline points up to 3.3 cm from the nearest vertex)."""
+    return GarmentWorld(make_garment(garment, spacing_m=spacing_m), cameras=(camera,), workspace=EPISODE_WORKSPACE,
+                        grasp_radius_m=0.04)  # fmt: skip
+
+
+FLAPS: tuple[str, ...] = ("under", "over")
+
+
+def reset_world(world: GarmentWorld, state: str, seed: int, flap: str = "under", settle_s: float = 0.3) -> None:
+    """The initial state of an episode: folded states with jittered fold lines (seeded), ``crumbled`` by drops.
+
+    ``flap="under"`` is the simulator's named state (the flap tucked under, its landmarks hidden); ``"over"`` makes
+    the same folds with the flap laid on top (its landmarks visible, mirrored), the other reading of a folded
+    garment, built here from the simulator's public pieces exactly as :meth:`GarmentWorld.reset` builds the named
+    states (same fold lines and jitter, fold diameter ``2 * spacing / pi``, the same settling).
+    """
+    if flap not in FLAPS:
+        raise ValueError(f"flap must be one of {FLAPS}, got {flap!r}")
+    folded = state.startswith("folded")
+    if flap == "under" or not folded:
+        world.reset(state, seed=seed, settle_s=settle_s, jitter=folded)
+        return
+    world.reset("flat", seed=seed, settle_s=0.0)
+    rng = np.random.default_rng(seed)
+    folds = [replace(jitter_fold(f, rng), under=False) for f in state_folds(world.garment, state)]
+    layer = max(LAYER_M, 2.0 * world.garment.spacing_m / np.pi)
+    v = apply_folds(world.garment.vertices, folds, layer)
+    world.set_vertices(v + np.array([0.0, 0.0, world.physics.radius_m + 1e-4]))
+    world.step(int(round(settle_s / world.physics.timestep_s)))
+    world.state = f"{state} (flap over)"
+
+
+def make_perception(
+    onnx: str | Path | None, oracle: OracleConfig, config: StretchConfig, seed: int, categories: Sequence[str]
+) -> Perception:
+    """The network (``onnx`` path) or the oracle seeded by ``seed``."""
+    if onnx is not None:
+        return OnnxPerception(onnx)
+    return OraclePerception(oracle, config.view_px_per_m, np.random.default_rng([seed, 1]), categories)
+
+
+#: The paper's grid: each initial state with the garments it applies to.
+GRID: dict[str, tuple[str, ...]] = {
+    "folded_hem": ("tee", "long_sleeve", "tank", "shorts", "trousers", "skirt", "towel"),
+    "folded_collar": ("tee", "long_sleeve", "tank", "towel"),
+    "folded_sleeves": ("tee", "long_sleeve"),
+    "folded_waist": ("shorts", "trousers", "skirt"),
+    "folded_legs": ("shorts", "trousers"),
+    "crumbled": ("tee", "long_sleeve", "tank", "shorts", "trousers", "skirt", "towel"),
+}
+FOLDED_STATES: tuple[str, ...] = tuple(s for s in GRID if s.startswith("folded"))
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One row of the tables: a perception and a policy variant.
+
+    Attributes:
+        name: the row's label.
+        perception: ``oracle`` or ``network``.
+        policy: policy overrides (on top of the loaded config).
+        oracle: oracle overrides.
+        classification: the row of Table 9 (the category comes from perception, errors included).
+        flap: how the folded states are folded (:func:`reset_world`).
+        states: the states this row runs (default: all of the grid's).
+    """
+
+    name: str
+    perception: str
+    policy: dict[str, Any] = field(default_factory=dict)
+    oracle: dict[str, Any] = field(default_factory=dict)
+    classification: bool = False
+    flap: str = "under"
+    states: tuple[str, ...] | None = None
+
+
+PAPER = {"ordering": "paper", "stretch": "random", "robust_alignment": False}
+OURS = {"ordering": "gain", "stretch": "directed", "robust_alignment": True, "skip_failed_placements": True,
+        "recentre": True}
+
+
+def default_runs(network: bool, classification_error: float = 0.2) -> list[RunSpec]:
+    """The rows: oracle perception with the paper's method and with ours, ours with classification errors, and the
+    same two methods with the network when there is one."""
+    runs = [
+        RunSpec("oracle, paper ordering", "oracle", dict(PAPER)),
+        RunSpec("oracle, ours", "oracle", dict(OURS)),
+        RunSpec(f"oracle, ours, classification ({classification_error:.0%} errors)", "oracle", dict(OURS),
+                {"category_error": classification_error}, classification=True),
+    ]  # fmt: skip
+    if network:
+        runs += [RunSpec("network, paper ordering", "network", dict(PAPER), classification=True),
+                 RunSpec("network, ours", "network", dict(OURS), classification=True)]  # fmt: skip
+    return runs
+
+
+def run_grid(
+    runs: Sequence[RunSpec],
+    grid: Mapping[str, Sequence[str]],
+    seeds: Sequence[int],
+    config: StretchConfig,
+    oracle: OracleConfig,
+    templates: dict[str, Template],
+    onnx: str | Path | None = None,
+    spacing_m: float = 0.05,
+    progress: bool = True,
+) -> list[dict[str, Any]]:
+    """Every run x state x garment x seed; one record per episode (see :class:`EpisodeResult`)."""
+    records: list[dict[str, Any]] = []
+    garments = sorted({g for gs in grid.values() for g in gs}, key=lambda g: list(GARMENT_TYPES).index(g))
+    for garment in garments:
+        world = build_world(garment, spacing_m)
+        try:
+            for state, applies in grid.items():
+                if garment not in applies:
+                    continue
+                for run in runs:
+                    if run.states is not None and state not in run.states:
+                        continue
+                    cfg = replace(config, **run.policy)
+                    ora = replace(oracle, **run.oracle)
+                    for seed in seeds:
+                        t0 = time.perf_counter()
+                        reset_world(world, state, seed, run.flap)
+                        perception = make_perception(onnx if run.perception == "network" else None, ora, cfg, seed,
+                                                     sorted(templates))  # fmt: skip
+                        if not run.classification and run.perception == "oracle":
+                            perception = replace_oracle_categories(perception)
+                        res = run_episode(world, perception, templates, cfg, np.random.default_rng([seed, 2]))
+                        rec = {"run": run.name, "garment": garment, "state": state, "seed": seed, **res.summary(),
+                               "wall_s": time.perf_counter() - t0, "sim_s": world.sim_time_s}  # fmt: skip
+                        records.append(rec)
+                        if progress:
+                            print(f"[{run.name}] {garment} {state} {seed}: {res.outcome} ({res.steps} steps) "
+                                  f"true={res.true_success} {rec['wall_s']:.1f}s", flush=True)  # fmt: skip
+        finally:
+            world.close()
+    return records
+
+
+def replace_oracle_categories(perception: Perception) -> Perception:
+    """The oracle without category errors (the category is given)."""
+    if isinstance(perception, OraclePerception):
+        perception.config = replace(perception.config, category_error=0.0)
+    return perception
+
+
+# ------------------------------------------------------------------------------------------------------- tables
+def _rate(flags: Sequence[bool]) -> str:
+    n = len(flags)
+    if n == 0:
+        return MISSING
+    k = int(sum(bool(f) for f in flags))
+    lo, hi = wilson_interval(k, n)
+    return f"{k}/{n} = {100 * k / n:.0f} % [{100 * lo:.0f}, {100 * hi:.0f}]"
+
+
+def success_table(records: Sequence[Mapping[str, Any]], run: str) -> str:
+    """Table 6: true success per state (columns) and garment (rows) of one run, with 95 % Wilson intervals."""
+    recs = [r for r in records if r["run"] == run]
+    states = [s for s in GRID if any(r["state"] == s for r in recs)]
+    garments = [g for g in GARMENT_TYPES if any(r["garment"] == g for r in recs)]
+    rows = []
+    for g in garments:
+        cells = [_rate([r["true_success"] for r in recs if r["garment"] == g and r["state"] == s])
+                 if g in GRID[s] else "" for s in states]  # fmt: skip
+        rows.append([g, *cells, _rate([r["true_success"] for r in recs if r["garment"] == g])])
+    rows.append(["all", *[_rate([r["true_success"] for r in recs if r["state"] == s]) for s in states],
+                 _rate([r["true_success"] for r in recs])])  # fmt: skip
+    return markdown_table(["garment", *states, "all states"], rows, title=f"Success per state and garment: {run}")
+
+
+def failure_table(records: Sequence[Mapping[str, Any]], run: str) -> str:
+    """Table 8: per garment, the share of failures that stalled, closeness over stalled runs (mean ± std), bad
+    moves and false successes."""
+    recs = [r for r in records if r["run"] == run]
+    garments = [g for g in GARMENT_TYPES if any(r["garment"] == g for r in recs)]
+    rows = []
+    for g in [*garments, "all"]:
+        rr = [r for r in recs if g in ("all", r["garment"])]
+        failed = [r for r in rr if not r["true_success"]]
+        stalled = [r for r in failed if r["outcome"] == "stalled"]
+        close = np.array([r["closeness_m"] for r in stalled], np.float64) * 100
+        closeness = f"{close.mean():.1f} ± {close.std():.1f}" if len(close) else MISSING
+        stall_share = _rate([r["outcome"] == "stalled" for r in failed])
+        rows.append([g, str(len(rr)), str(len(failed)), stall_share, closeness, _rate([r["bad_move"] for r in rr]),
+                     _rate([r["false_success"] for r in rr])])  # fmt: skip
+    header = ["garment", "episodes", "failures", "failures that stalled", "closeness cm (stalled)", "bad moves",
+              "false successes"]  # fmt: skip
+    return markdown_table(header, rows, title=f"Failures: {run}")
+
+
+def classification_table(records: Sequence[Mapping[str, Any]], run: str) -> str:
+    """Table 9: the run with classification: per garment, steps classified right, success, false successes."""
+    recs = [r for r in records if r["run"] == run]
+    garments = [g for g in GARMENT_TYPES if any(r["garment"] == g for r in recs)]
+    rows = []
+    for g in [*garments, "all"]:
+        rr = [r for r in recs if g in ("all", r["garment"])]
+        acc = np.array([r["category_correct"] for r in rr], np.float64) * 100
+        rows.append([g, str(len(rr)), f"{np.nanmean(acc):.0f}", _rate([r["true_success"] for r in rr]),
+                     _rate([r["false_success"] for r in rr])])  # fmt: skip
+    return markdown_table(["garment", "episodes", "steps classified right %", "success", "false successes"], rows,
+                          title=f"With classification: {run}")  # fmt: skip
+
+
+def summary_table(records: Sequence[Mapping[str, Any]], runs: Sequence[str]) -> str:
+    """One row per run: success on the folded states, on crumbled, overall; false successes; refusals; steps."""
+    rows = []
+    for run in runs:
+        rr = [r for r in records if r["run"] == run]
+        folded = [r["true_success"] for r in rr if r["state"] in FOLDED_STATES]
+        crumbled = [r["true_success"] for r in rr if r["state"] == "crumbled"]
+        steps = np.array([r["steps"] for r in rr], np.float64)
+        rows.append([run, _rate(folded), _rate(crumbled), _rate([r["true_success"] for r in rr]),
+                     _rate([r["false_success"] for r in rr]), str(sum(r["outcome"] == "refused" for r in rr)),
+                     str(sum(bool(r["refused_moved"]) for r in rr)), f"{np.median(steps):.0f}"])  # fmt: skip
+    header = ["run", "success, folded states", "success, crumbled", "success, all", "false successes",
+              "refused commands", "refused and executed", "median steps"]  # fmt: skip
+    return markdown_table(header, rows, title="Summary (95 % Wilson intervals)")
+
+
+def render_tables(records: Sequence[Mapping[str, Any]], runs: Sequence[RunSpec]) -> str:
+    names = [r.name for r in runs if any(rec["run"] == r.name for rec in records)]
+    parts = [summary_table(records, names)]
+    parts += [success_table(records, n) for n in names]
+    parts += [failure_table(records, n) for n in names]
+    parts += [classification_table(records, r.name) for r in runs if r.classification and r.name in names]
+    return "\n".join(parts)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="cml-eval-manipulation", description=__doc__)
+    p.add_argument("--out", type=Path, default=Path("outputs/eval_manipulation"))
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    p.add_argument("--states", nargs="+", default=list(GRID), choices=list(GRID))
+    p.add_argument("--garments", nargs="+", default=list(GARMENT_TYPES), choices=list(GARMENT_TYPES))
+    p.add_argument("--onnx", type=Path, default=None, help="trained network: adds its rows")
+    p.add_argument("--runs", nargs="+", default=None, help="row names to run (default: all)")
+    p.add_argument("--classification-error", type=float, default=0.2)
+    p.add_argument("--config", type=Path, default=None)
+    p.add_argument("--spacing", type=float, default=0.05, help="garment mesh spacing, metres")
+    p.add_argument("--quiet", action="store_true")
+    args = p.parse_args(argv)
+
+    def body() -> int:
+        t0 = time.perf_counter()
+        config, oracle = load_config(args.config)
+        templates = load_templates()
+        runs = default_runs(args.onnx is not None, args.classification_error)
+        if args.runs:
+            runs = [r for r in runs if r.name in args.runs]
+        grid = {s: tuple(g for g in GRID[s] if g in args.garments) for s in args.states}
+        records = run_grid(runs, grid, args.seeds, config, oracle, templates, args.onnx, args.spacing,
+                           progress=not args.quiet)  # fmt: skip
+        wall = time.perf_counter() - t0
+        args.out.mkdir(parents=True, exist_ok=True)
+        with (args.out / "episodes.jsonl").open("w") as f:
+            for r in records:
+                f.write(json.dumps(r) + "\n")
+        text = render_tables(records, runs)
+        text += (f"\n{len(records)} episodes, seeds {args.seeds}, mesh spacing {args.spacing} m, "
+                 f"wall time {wall:.0f} s ({wall / max(len(records), 1):.1f} s per episode)\n")  # fmt: skip
+        (args.out / "tables.md").write_text(text)
+        print(text)
+        return 0
+
+    return run_cli("cml-eval-manipulation", body)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

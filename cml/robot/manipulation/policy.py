@@ -1,0 +1,312 @@
+"""The manipulation step of the stretching framework: landmark placement when landmarks are certain, stochastic
+stretching otherwise, and the stop rule "every relevant landmark is at its template position".
+
+:func:`decide` turns one :class:`~cml.robot.manipulation.analysis.Analysis` into a :class:`Decision`;
+:func:`check_command` applies the policy's own limits (finite points, minimum and maximum pull) before the robot's
+motion check (:meth:`cml.robot.interface.Workspace.check_pick_place`). Plain numpy.
+
+Orderings (which misplaced certain landmark to place):
+
+* ``paper``: the most certain one (smallest ``U_i``), as in the paper.
+* ``gain`` (ours): the one whose placement leaves the smallest total error after the template is aligned again to
+  the landmarks as they would be, so a placement that drags the alignment (and with it every other target) is
+  avoided. Landmarks already within tolerance are never moved by either ordering.
+
+Stretching: ``random`` (paper) pulls a random contour vertex ``pull_m`` away from the garment's centre;
+``directed`` (ours) pulls the contour vertex nearest to where the aligned template expects the uncertain landmarks.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from cml.data.tables import LANDMARK_NAMES, NUM_LANDMARKS
+from cml.robot.manipulation.analysis import Analysis
+from cml.robot.manipulation.config import StretchConfig
+from cml.robot.manipulation.templates import Template, align_template
+
+MODES: tuple[str, ...] = ("place", "stretch", "recentre", "success", "lost", "stuck")
+
+
+class CommandRefused(ValueError):
+    """A command failed the policy's own limits; nothing was sent to the robot."""
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What the policy decided from one analysis.
+
+    Attributes:
+        mode: ``place``, ``stretch``, ``recentre`` (drag the garment back into the workspace), ``success``
+            (stop), ``lost`` (stop: no garment) or ``stuck`` (stop: no pull fits inside the workspace).
+        pick_xyz: (3,) metres, or ``None`` when stopping.
+        place_xyz: (3,) metres, or ``None``.
+        landmark: the landmark placed, -1 otherwise.
+        reason: why, in words.
+        aligned_m: (8, 2) the template aligned to the certain landmarks (NaN when it could not be).
+        errors_m: (8,) believed distance of each certain relevant landmark from its aligned target (NaN others).
+        score_m: the policy's progress score: mean over relevant landmarks of the error (capped at ``pull_m``),
+            ``pull_m`` for an uncertain one; NaN without a template.
+    """
+
+    mode: str
+    pick_xyz: np.ndarray | None
+    place_xyz: np.ndarray | None
+    landmark: int
+    reason: str
+    aligned_m: np.ndarray
+    errors_m: np.ndarray
+    score_m: float
+
+
+def _xyz(xy: np.ndarray, z: float) -> np.ndarray:
+    return np.array([float(xy[0]), float(xy[1]), z])
+
+
+def _total_error(template: Template, xy: np.ndarray, use: np.ndarray, robust: bool, inlier_m: float) -> float:
+    aligned = align_template(template, xy, use, robust, inlier_m)
+    return float(np.linalg.norm(xy[use] - aligned[use], axis=1).sum())
+
+
+def choose_landmark(
+    template: Template,
+    analysis: Analysis,
+    use: np.ndarray,
+    aligned: np.ndarray,
+    candidates: np.ndarray,
+    ordering: str,
+    robust: bool = False,
+    inlier_m: float = 0.03,
+) -> int:
+    """The landmark to place among ``candidates`` (8,) bool (see the module docstring for the orderings)."""
+    idx = np.flatnonzero(candidates)
+    if ordering == "paper":
+        return int(idx[np.argmin(analysis.uncertainty_m2[idx])])
+    totals = []
+    for i in idx:
+        moved = analysis.landmarks_xy_m.copy()
+        moved[i] = aligned[i]
+        totals.append(_total_error(template, moved, use, robust, inlier_m))
+    return int(idx[int(np.argmin(totals))])
+
+
+def _clip_pull(
+    start: np.ndarray, end: np.ndarray, bounds_xy_m: tuple[np.ndarray, np.ndarray] | None, margin_m: float
+) -> tuple[np.ndarray, str]:
+    """``end`` moved back along the pull so that it stays ``margin_m`` inside the workspace box (if it can)."""
+    if bounds_xy_m is None:
+        return end, ""
+    lo, hi = bounds_xy_m[0] + margin_m, bounds_xy_m[1] - margin_m
+    if np.all(end >= lo) and np.all(end <= hi):
+        return end, ""
+    d = end - start
+    scale = 1.0
+    for k in range(2):
+        if end[k] > hi[k] and d[k] > 0:
+            scale = min(scale, max(0.0, (hi[k] - start[k]) / d[k]))
+        if end[k] < lo[k] and d[k] < 0:
+            scale = min(scale, max(0.0, (lo[k] - start[k]) / d[k]))
+    return start + scale * d, f" (kept inside the workspace: {scale:.2f} of the pull)"
+
+
+def _stretch(
+    analysis: Analysis,
+    config: StretchConfig,
+    rng: np.random.Generator,
+    expected_m: np.ndarray,
+    reason: str,
+    bounds_xy_m: tuple[np.ndarray, np.ndarray] | None,
+) -> tuple[np.ndarray, np.ndarray, str]:
+    centre = analysis.centre_xy_m
+    contour = analysis.contour_xy_m()
+    # grasp a little inside the outline (the outline's pixels lie between the cloth's edge vertices) ...
+    inward = centre - contour
+    contour = contour + config.grasp_inset_m * inward / np.maximum(np.linalg.norm(inward, axis=1, keepdims=True), 1e-9)
+    if bounds_xy_m is not None:  # ... and only where the gripper may go
+        lo, hi = bounds_xy_m[0] + config.edge_margin_m, bounds_xy_m[1] - config.edge_margin_m
+        contour = contour[np.all((contour >= lo) & (contour <= hi), axis=1)]
+    if len(contour) == 0:
+        raise _NoRoom(f"no part of the outline lies inside the workspace ({reason})")
+    z = config.plane_z_m
+    if config.stretch == "directed" and len(expected_m):
+        # Uncertain landmarks lie under a fold: drag the garment's far side away from where the template expects
+        # them, so the layer on top slides off the tucked flap (the flap stays on the table and unrolls).
+        away = centre - np.nanmean(expected_m, axis=0)
+        norm = float(np.linalg.norm(away))
+        if norm > 1e-6:
+            u = away / norm
+            along = (contour - centre) @ u
+            across = np.abs((contour - centre) @ np.array([-u[1], u[0]]))
+            far = along >= np.quantile(along, 0.9)
+            i = int(np.flatnonzero(far)[np.argmin(across[far])])
+            end, note = _clip_pull(contour[i], contour[i] + config.pull_m * u, bounds_xy_m, config.edge_margin_m)
+            if np.linalg.norm(end - contour[i]) >= config.min_pull_m:
+                return _xyz(contour[i], z), _xyz(end, z), f"directed stretching{note}: {reason}"
+            reason += "; no room for a directed pull"
+    for i in rng.permutation(len(contour))[:50]:
+        v = contour[i]
+        away = v - centre
+        norm = float(np.linalg.norm(away))
+        direction = away / norm if norm > 1e-9 else np.array([0.0, -1.0])
+        end, note = _clip_pull(v, v + config.pull_m * direction, bounds_xy_m, config.edge_margin_m)
+        if np.linalg.norm(end - v) >= config.min_pull_m:
+            return _xyz(v, z), _xyz(end, z), f"random stretching{note}: {reason}"
+    raise _NoRoom(f"no contour vertex can be pulled {config.min_pull_m} m outward inside the workspace ({reason})")
+
+
+class _NoRoom(Exception):
+    pass
+
+
+def _recentre(
+    analysis: Analysis,
+    config: StretchConfig,
+    targets_m: np.ndarray,
+    bounds_xy_m: tuple[np.ndarray, np.ndarray],
+    errors: np.ndarray,
+    score: float,
+) -> Decision | None:
+    """When the aligned template reaches outside the workspace (less the margin), drag the garment by the cloth point
+    nearest its centre so that the template's box is centred in the workspace (a garment that drifted to the edge
+    cannot be laid out there); ``None`` when it fits."""
+    lo, hi = bounds_xy_m[0] + config.edge_margin_m, bounds_xy_m[1] - config.edge_margin_m
+    t_lo, t_hi = targets_m.min(axis=0), targets_m.max(axis=0)
+    if np.all(t_lo >= lo) and np.all(t_hi <= hi):
+        return None
+    shift = 0.5 * (lo + hi) - 0.5 * (t_lo + t_hi)
+    dist = float(np.linalg.norm(shift))
+    if dist < config.min_pull_m:
+        return None
+    if dist > config.max_pull_m:
+        shift *= config.max_pull_m / dist
+    ys, xs = np.nonzero(analysis.mask)
+    cloth = analysis.view.to_table_m(np.stack([xs, ys], axis=1).astype(np.float64))[:, :2]
+    pick = cloth[int(np.argmin(np.linalg.norm(cloth - analysis.centre_xy_m, axis=1)))]
+    place, _ = _clip_pull(pick, pick + shift, bounds_xy_m, config.edge_margin_m)
+    if float(np.linalg.norm(place - pick)) < config.min_pull_m:
+        return None
+    z = config.plane_z_m
+    reason = f"recentre: the template reaches outside the workspace; drag {np.linalg.norm(place - pick):.3f} m"
+    return Decision("recentre", _xyz(pick, z), _xyz(place, z), -1, reason, np.full((NUM_LANDMARKS, 2), np.nan),
+                    errors, score)  # fmt: skip
+
+
+def _decide(
+    analysis: Analysis,
+    templates: Mapping[str, Template],
+    config: StretchConfig,
+    rng: np.random.Generator,
+    bounds_xy_m: tuple[np.ndarray, np.ndarray] | None,
+    skip: frozenset[int],
+) -> Decision:
+    nan8 = np.full(NUM_LANDMARKS, np.nan)
+    nan82 = np.full((NUM_LANDMARKS, 2), np.nan)
+    if analysis.lost or analysis.area_m2 < config.min_area_m2:
+        return Decision("lost", None, None, -1, f"garment lost (area {analysis.area_m2:.4f} m²)", nan82, nan8, np.nan)
+    template = templates.get(analysis.category) if analysis.category_certain else None
+    if template is None:
+        why = (f"category {analysis.category} uncertain (p={analysis.category_prob:.2f})"
+               if not analysis.category_certain else f"no template for category {analysis.category}")  # fmt: skip
+        pick, place, reason = _stretch(analysis, config, rng, np.zeros((0, 2)), why, bounds_xy_m)
+        return Decision("stretch", pick, place, -1, reason, nan82, nan8, np.nan)
+    rel = template.relevant
+    use = rel & analysis.certain
+    cap = config.pull_m
+    if use.sum() < 2:
+        score = float(np.mean(np.full(int(rel.sum()), cap)))
+        pick, place, reason = _stretch(analysis, config, rng, np.zeros((0, 2)), f"{int(use.sum())} certain landmarks",
+                                       bounds_xy_m)
+        return Decision("stretch", pick, place, -1, reason, nan82, nan8, score)
+    xy = analysis.landmarks_xy_m
+    aligned = align_template(template, xy, use, config.robust_alignment, config.tolerance_m)
+    errors = nan8.copy()
+    errors[use] = np.linalg.norm(xy[use] - aligned[use], axis=1)
+    score = float(np.mean(np.where(use, np.minimum(np.nan_to_num(errors, nan=cap), cap), cap)[rel]))
+    if config.recentre and bounds_xy_m is not None:
+        recentre = _recentre(analysis, config, aligned[rel], bounds_xy_m, errors, score)
+        if recentre is not None:
+            return recentre
+    misplaced = use & (errors > config.place_tolerance_m)
+    placeable = misplaced.copy()
+    placeable[list(skip)] = False
+    if not placeable.any():
+        unsure = rel & ~use
+        if not unsure.any() and not misplaced.any():
+            return Decision("success", None, None, -1, "every landmark at its template position", aligned, errors,
+                            score)  # fmt: skip
+        names = ", ".join(LANDMARK_NAMES[k] for k in np.flatnonzero(unsure | misplaced))
+        why = f"uncertain or not movable by placement: {names}"
+        pick, place, reason = _stretch(analysis, config, rng, aligned[unsure | misplaced], why, bounds_xy_m)
+        return Decision("stretch", pick, place, -1, reason, aligned, errors, score)
+    i = choose_landmark(template, analysis, use, aligned, placeable, config.ordering, config.robust_alignment,
+                        config.tolerance_m)
+    pick_xy, place_xy = xy[i], aligned[i]
+    dist = float(np.linalg.norm(place_xy - pick_xy))
+    note = ""
+    if dist > config.max_pull_m:
+        place_xy = pick_xy + (place_xy - pick_xy) * (config.max_pull_m / dist)
+        note = f" (shortened from {dist:.3f} m)"
+    place_xy, inside = _clip_pull(pick_xy, place_xy, bounds_xy_m, config.edge_margin_m)
+    note += inside
+    if float(np.linalg.norm(place_xy - pick_xy)) < config.min_pull_m:
+        why = f"{LANDMARK_NAMES[i]}'s target lies outside the workspace"
+        pick, place, reason = _stretch(analysis, config, rng, aligned[i : i + 1], why, bounds_xy_m)
+        return Decision("stretch", pick, place, -1, reason, aligned, errors, score)
+    reason = f"place {LANDMARK_NAMES[i]} ({config.ordering}): error {errors[i]:.3f} m{note}"
+    z = config.plane_z_m
+    return Decision("place", _xyz(pick_xy, z), _xyz(place_xy, z), i, reason, aligned, errors, score)
+
+
+def decide(
+    analysis: Analysis,
+    templates: Mapping[str, Template],
+    config: StretchConfig,
+    rng: np.random.Generator,
+    bounds_xy_m: tuple[np.ndarray, np.ndarray] | None = None,
+    skip: frozenset[int] = frozenset(),
+) -> Decision:
+    """One manipulation decision (see the module docstring).
+
+    Args:
+        analysis: this step's analysis.
+        templates: category name -> template.
+        config: the policy's settings.
+        rng: the stochastic stretching's random stream.
+        bounds_xy_m: the workspace box ``(lo (2,), hi (2,))`` in table metres: pulls are shortened to end
+            ``edge_margin_m`` inside it (the motion check still refuses anything outside).
+        skip: landmarks not to place now (with ``skip_failed_placements``: those whose last placement did not
+            move them); they are treated like uncertain ones.
+
+    Returns:
+        The decision; mode ``stuck`` when no pull fits inside the workspace.
+    """
+    try:
+        return _decide(analysis, templates, config, rng, bounds_xy_m, skip)
+    except _NoRoom as e:
+        nan8 = np.full(NUM_LANDMARKS, np.nan)
+        return Decision("stuck", None, None, -1, str(e), np.full((NUM_LANDMARKS, 2), np.nan), nan8, np.nan)
+
+
+def check_command(decision: Decision, config: StretchConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The policy's own limits on a ``place`` or ``stretch`` decision: finite points and a pull in
+    ``[min_pull_m, max_pull_m]``.
+
+    Returns:
+        ``(pick (3,), place (3,))``.
+
+    Raises:
+        CommandRefused: naming the limit.
+    """
+    if decision.mode not in ("place", "stretch", "recentre") or decision.pick_xyz is None or decision.place_xyz is None:
+        raise CommandRefused(f"decision {decision.mode!r} is not a motion command")
+    pick = np.asarray(decision.pick_xyz, np.float64)
+    place = np.asarray(decision.place_xyz, np.float64)
+    if pick.shape != (3,) or place.shape != (3,) or not (np.all(np.isfinite(pick)) and np.all(np.isfinite(place))):
+        raise CommandRefused(f"pick {pick.tolist()} / place {place.tolist()} must be 3 finite numbers each")
+    pull = float(np.linalg.norm(place[:2] - pick[:2]))
+    if pull < config.min_pull_m - 1e-12 or pull > config.max_pull_m + 1e-9:
+        raise CommandRefused(f"pull {pull:.3f} m outside [{config.min_pull_m}, {config.max_pull_m}] m")
+    return pick, place
