@@ -1,0 +1,108 @@
+"""Closed-loop episodes in a small garment world: success judged from the true landmarks, refused commands never
+move anything, and the episode log and GIF of cml-manipulate."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cml.robot.interface import Observation, Workspace
+from cml.robot.manipulation.analysis import Percept
+from cml.robot.manipulation.config import OracleConfig, StretchConfig, load_config
+from cml.robot.manipulation.episode import run_episode
+from cml.robot.manipulation.evaluate import OURS, build_world, reset_world
+from cml.robot.manipulation.oracle import OraclePerception
+from cml.robot.manipulation.templates import Template, load_templates
+
+
+@pytest.fixture(scope="module")
+def setup() -> tuple[StretchConfig, OracleConfig, dict[str, Template]]:
+    config, oracle = load_config()
+    return config, oracle, load_templates()
+
+
+def test_folded_hem_reaches_success_with_oracle_perception(
+    setup: tuple[StretchConfig, OracleConfig, dict[str, Template]], tmp_path: Path
+) -> None:
+    config, oracle, templates = setup
+    cfg = replace(config, **OURS)
+    world = build_world("tee", spacing_m=0.05)
+    try:
+        reset_world(world, "folded_hem", seed=1, flap="over")
+        start = world.observe("top")
+        assert start.landmarks_visible[[6, 7]].all()  # the hem lies folded over the garment
+        perception = OraclePerception(oracle, cfg.view_px_per_m, np.random.default_rng([1, 1]))
+        res = run_episode(world, perception, templates, cfg, np.random.default_rng([1, 2]), out_dir=tmp_path)
+    finally:
+        world.close()
+    assert res.outcome == "success" and res.true_success and not res.false_success
+    assert res.steps <= 10 and res.final_true_m < res.initial_true_m
+    # the log: one line per analysis, with the image, landmarks, uncertainties, mode, action and errors
+    lines = [json.loads(x) for x in (tmp_path / "log.jsonl").read_text().splitlines()]
+    assert len(lines) == res.steps + 1 and lines[-1]["mode"] == "success"
+    assert all((tmp_path / e["image"]).is_file() for e in lines)
+    assert {"landmarks_xy_m", "uncertainty_m2", "mode", "pick_xyz", "place_xyz", "true_errors_m"} <= set(lines[0])
+    assert max(e for e in lines[-1]["true_errors_m"] if e is not None) <= cfg.tolerance_m
+    assert (tmp_path / "episode.gif").read_bytes()[:6] == b"GIF89a"
+
+
+def test_sim_named_folded_hem_hides_the_hem_and_the_policy_does_not_stop(
+    setup: tuple[StretchConfig, OracleConfig, dict[str, Template]],
+) -> None:
+    config, oracle, templates = setup
+    cfg = replace(config, **OURS, max_steps=2)
+    world = build_world("towel", spacing_m=0.05)
+    try:
+        reset_world(world, "folded_hem", seed=0)
+        perception = OraclePerception(oracle, cfg.view_px_per_m, np.random.default_rng(0))
+        res = run_episode(world, perception, templates, cfg, np.random.default_rng(0))
+    finally:
+        world.close()
+    # a hem landmark stays hidden under the tucked flap: the policy never believes in success meanwhile
+    assert not all(res.log[0].certain[6:8]) and res.log[0].mode in ("stretch", "place")
+    assert not res.true_success and res.outcome == "step_limit" and not res.false_success
+
+
+class OffClothPerception:
+    """Reports the towel's landmarks certain, but the right hem 25 cm to the side of the cloth."""
+
+    def __init__(self, inner: OraclePerception) -> None:
+        self.inner = inner
+
+    def perceive(self, view_rgb: np.ndarray, bbox_px: np.ndarray, observation: Observation,
+                 camera_to_view: np.ndarray) -> Percept:  # fmt: skip
+        p = self.inner.perceive(view_rgb, bbox_px, observation, camera_to_view)
+        lm = p.landmarks_px.copy()
+        lm[7] += [0.25 * self.inner.px_per_m, 0.0]
+        return replace(p, landmarks_px=lm)
+
+
+@pytest.mark.parametrize("where", ["motion check", "robot"])
+def test_refused_commands_never_move_anything(
+    setup: tuple[StretchConfig, OracleConfig, dict[str, Template]], where: str
+) -> None:
+    config, oracle, templates = setup
+    cfg = replace(config, **OURS)
+    world = build_world("towel", spacing_m=0.05)
+    try:
+        reset_world(world, "flat", seed=0)
+        perception = OraclePerception(oracle, cfg.view_px_per_m, np.random.default_rng(0))
+        if where == "motion check":  # a box too low for the carry: the episode's check refuses before sending
+            world.workspace = Workspace(min_xyz_m=(-0.6, -0.6, -0.01), max_xyz_m=(0.6, 0.6, 0.05))
+            cfg = replace(cfg, stretch_lift_m=0.06, lift_m=0.06)
+            reset_world(world, "folded_hem", seed=0)
+        else:  # a landmark seen beside the cloth: the robot finds nothing to grasp and refuses
+            perception = OffClothPerception(perception)  # type: ignore[assignment]
+        before_v, before_t = world.vertices(), world.sim_time_s
+        res = run_episode(world, perception, templates, cfg, np.random.default_rng(0))
+        after_v, after_t = world.vertices(), world.sim_time_s
+    finally:
+        world.close()
+    assert res.outcome == "refused" and res.steps == 0 and not res.refused_moved
+    assert ("before sending" in res.reason) == (where == "motion check")
+    assert ("no cloth" in res.reason) == (where == "robot")
+    assert after_t == before_t and np.array_equal(after_v, before_v)

@@ -1,0 +1,136 @@
+"""The manipulation decision: success, landmark placement with either ordering, stretching, the policy's limits."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from cml.data.tables import NUM_LANDMARKS
+from cml.robot.manipulation.analysis import Analysis, garment_contour, make_view
+from cml.robot.manipulation.config import StretchConfig, load_config
+from cml.robot.manipulation.policy import CommandRefused, Decision, check_command, decide
+from cml.robot.manipulation.templates import Template, align_template, load_templates
+
+BOUNDS = (np.array([-0.6, -0.6]), np.array([0.6, 0.6]))
+
+
+@pytest.fixture(scope="module")
+def config() -> StretchConfig:
+    return load_config()[0]
+
+
+@pytest.fixture(scope="module")
+def towel() -> Template:
+    return load_templates()["none"]
+
+
+def analysis_of(config: StretchConfig, landmarks_xy: np.ndarray, certain: np.ndarray, category: str = "none",
+                prob: float = 0.95) -> Analysis:  # fmt: skip
+    """An analysis of a garment whose outline is the landmarks' bounding box."""
+    view = make_view(config)
+    lo, hi = np.nanmin(landmarks_xy, axis=0), np.nanmax(landmarks_xy, axis=0)
+    mask = np.zeros((view.height_px, view.width_px), bool)
+    (u0, v1), (u1, v0) = view.to_view_px(np.stack([lo, hi]))
+    mask[int(v0):int(v1) + 1, int(u0):int(u1) + 1] = True
+    contour = garment_contour(mask)
+    px = view.to_view_px(np.nan_to_num(landmarks_xy))
+    u = np.where(certain, 1e-5, 1e-2)
+    return Analysis(view, np.eye(3), np.zeros((view.height_px, view.width_px, 3), np.uint8), mask, contour,
+                    np.array([u0, v0, u1, v1]), float(np.prod(hi - lo)), 0.5 * (lo + hi), px,
+                    np.nan_to_num(landmarks_xy), u, certain, category, prob, prob >= config.class_limit)  # fmt: skip
+
+
+def flat(template: Template, angle: float = 0.3, shift: tuple[float, float] = (0.05, -0.04)) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return template.points_m @ np.array([[c, -s], [s, c]]).T + np.asarray(shift)
+
+
+def test_a_garment_matching_its_template_is_a_success(config: StretchConfig, towel: Template) -> None:
+    xy = flat(towel)
+    d = decide(analysis_of(config, xy, towel.relevant), {"none": towel}, config, np.random.default_rng(0), BOUNDS)
+    assert d.mode == "success" and d.pick_xyz is None
+    assert np.nanmax(d.errors_m) < 1e-9
+
+
+@pytest.mark.parametrize("ordering", ["paper", "gain"])
+def test_a_misplaced_landmark_is_placed_at_its_target(config: StretchConfig, towel: Template, ordering: str) -> None:
+    xy = flat(towel)
+    moved = xy.copy()
+    moved[7] += [0.0, 0.12]  # right_hem folded up
+    cfg = replace(config, ordering=ordering, robust_alignment=True)
+    d = decide(analysis_of(cfg, moved, towel.relevant), {"none": towel}, cfg, np.random.default_rng(0), BOUNDS)
+    assert d.mode == "place" and d.landmark == 7
+    assert d.pick_xyz is not None and d.place_xyz is not None
+    assert np.allclose(d.pick_xyz[:2], moved[7]) and np.allclose(d.place_xyz[:2], xy[7], atol=1e-9)
+    pick, place = check_command(d, cfg)
+    assert pick[2] == place[2] == cfg.plane_z_m
+
+
+def test_gain_ordering_avoids_the_placement_that_drags_the_alignment(config: StretchConfig) -> None:
+    """Two landmarks off: the paper places the most certain one at a target computed from a template dragged by
+    the other misplaced landmark; ours picks the placement after which the re-aligned template fits best."""
+    tee = load_templates()["Tee"]
+    xy = flat(tee, 0.0, (0.0, 0.0))
+    off = xy.copy()
+    off[6] += [0.0, 0.25]  # left hem folded far up
+    off[3] += [0.03, 0.0]  # right sleeve a little out
+    certain = tee.relevant
+    a = analysis_of(config, off, certain, "Tee")
+    a = replace(a, uncertainty_m2=np.where(np.arange(NUM_LANDMARKS) == 3, 1e-6, 1e-5))  # the sleeve most certain
+    paper = decide(a, {"Tee": tee}, replace(config, ordering="paper"), np.random.default_rng(0), BOUNDS)
+    ours = decide(a, {"Tee": tee}, replace(config, ordering="gain"), np.random.default_rng(0), BOUNDS)
+    assert paper.landmark == 3 and ours.landmark == 6
+
+
+def test_hidden_landmarks_make_the_policy_stretch(config: StretchConfig, towel: Template) -> None:
+    xy = flat(towel, 0.0, (0.0, 0.0))
+    certain = towel.relevant.copy()
+    certain[[6, 7]] = False  # hem under a fold
+    rng = np.random.default_rng(0)
+    a = analysis_of(config, xy, certain)
+    for stretch in ("random", "directed"):
+        d = decide(a, {"none": towel}, replace(config, stretch=stretch), rng, BOUNDS)
+        assert d.mode == "stretch" and stretch in d.reason
+        pull = d.place_xyz[:2] - d.pick_xyz[:2]  # type: ignore[index]
+        assert np.linalg.norm(pull) == pytest.approx(config.pull_m)
+        assert np.dot(pull, d.pick_xyz[:2] - a.centre_xy_m) > 0  # type: ignore[index]  # outward
+    # directed: the far side from where the template expects the hidden hem, pulled away from it
+    assert d.pick_xyz[1] > 0.1 and pull[1] > 0.9 * config.pull_m  # type: ignore[index]
+
+
+def test_uncertain_category_stretches_and_a_lost_garment_stops(config: StretchConfig, towel: Template) -> None:
+    xy = flat(towel)
+    a = analysis_of(config, xy, towel.relevant, prob=0.2)
+    assert decide(a, {"none": towel}, config, np.random.default_rng(0), BOUNDS).mode == "stretch"
+    lost = replace(a, contour_px=np.zeros((0, 2)), area_m2=0.0)
+    assert decide(lost, {"none": towel}, config, np.random.default_rng(0), BOUNDS).mode == "lost"
+
+
+def test_pulls_stay_inside_the_workspace(config: StretchConfig, towel: Template) -> None:
+    xy = flat(towel, 0.0, (0.0, 0.38))  # the garment near the far edge
+    certain = towel.relevant.copy()
+    certain[[6, 7]] = False
+    d = decide(analysis_of(config, xy, certain), {"none": towel}, replace(config, stretch="directed"),
+               np.random.default_rng(0), BOUNDS)  # fmt: skip
+    assert d.place_xyz is not None and d.place_xyz[1] <= 0.6 - config.edge_margin_m + 1e-9
+
+
+@pytest.mark.parametrize(
+    ("pick", "place", "why"),
+    [((0.0, 0.0, 0.0), (np.nan, 0.1, 0.0), "finite"), ((0.0, 0.0, 0.0), (0.5, 0.0, 0.0), "pull"),
+     ((0.0, 0.0, 0.0), (0.001, 0.0, 0.0), "pull")],
+)  # fmt: skip
+def test_the_policy_refuses_commands_outside_its_limits(config: StretchConfig, pick: tuple, place: tuple,
+                                                        why: str) -> None:  # fmt: skip
+    d = Decision("stretch", np.array(pick), np.array(place), -1, "", np.zeros((8, 2)), np.zeros(8), 0.0)
+    with pytest.raises(CommandRefused, match=why):
+        check_command(d, config)
+    with pytest.raises(CommandRefused):
+        check_command(replace(d, mode="success"), config)
+
+
+def test_placement_target_is_the_aligned_template(config: StretchConfig, towel: Template) -> None:
+    xy = flat(towel)
+    assert np.allclose(align_template(towel, xy, towel.relevant), xy, atol=1e-12, equal_nan=True)
