@@ -106,3 +106,26 @@ def test_refused_commands_never_move_anything(
     assert ("before sending" in res.reason) == (where == "motion check")
     assert ("no cloth" in res.reason) == (where == "robot")
     assert after_t == before_t and np.array_equal(after_v, before_v)
+
+
+def test_network_rows_plug_in_through_an_onnx_path(
+    setup: tuple[StretchConfig, OracleConfig, dict[str, Template]], tmp_path: Path
+) -> None:
+    """Plumbing only: a tiny UNTRAINED export drives the analysis and one policy step (never used for figures)."""
+    from cml.models import build_model
+    from cml.robot.manipulation.evaluate import make_perception
+    from cml.train.export import export_onnx
+
+    config, oracle, templates = setup
+    path = export_onnx(build_model("small", input_size=64).eval(), tmp_path / "tiny.onnx", input_size=64)
+    perception = make_perception(path, oracle, config, 0, sorted(templates))
+    world = build_world("towel", spacing_m=0.05)
+    try:
+        reset_world(world, "flat", seed=0)
+        res = run_episode(world, perception, templates, replace(config, max_steps=1), np.random.default_rng(0))
+    finally:
+        world.close()
+    step = res.log[0]
+    assert len(step.landmarks_xy_m) == 8 and all(len(p) == 2 for p in step.landmarks_xy_m)
+    assert step.mode in ("place", "stretch", "success") and step.category
+    assert res.outcome in ("step_limit", "success", "stalled") and not res.refused_moved
