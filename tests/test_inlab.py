@@ -133,3 +133,37 @@ def test_the_writer_refuses_malformed_rows(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match=r"info.csv: row 1 has 10 fields, the In-Lab header 1041"):
         write_inlab_csv(tmp_path / "info.csv", [good, good[:10]])
     assert not list(tmp_path.iterdir())  # neither a half file nor a temporary one
+
+
+def _tiny_rows(tmp_path: Path) -> tuple[Path, list[list[str]]]:
+    from tests.fixtures import write_inlab_dataset
+
+    root = write_inlab_dataset(tmp_path / "tiny", n=4, size=64)
+    with (root / "info.csv").open(newline="") as f:
+        return root, list(csv.reader(f))
+
+
+def test_an_unknown_category_label_says_which_labels_exist(tmp_path: Path) -> None:
+    root, rows = _tiny_rows(tmp_path)
+    rows[2][rows[0].index("category_label")] = "77.0"  # the row's category_name is Jeans
+    with (root / "info.csv").open("w", newline="") as f:
+        csv.writer(f).writerows(rows)
+    with pytest.raises(DataError) as err:
+        read_inlab(root, left_right="image")
+    assert str(err.value) == (
+        f"{root / 'info.csv'}:3: category_label 77 is not a category index (0..49 for DeepFashion's 50 categories, "
+        f"-1 for none); category_name 'Jeans' is category {category_index('Jeans')}"
+    )
+
+
+def test_a_byte_that_is_not_utf8_spoils_only_its_row(tmp_path: Path) -> None:
+    root, _ = _tiny_rows(tmp_path)
+    lines = (root / "info.csv").read_bytes().split(b"\n")
+    lines[2] = lines[2].replace(b"Jeans", b"J\xe9ans", 1)  # Latin-1 'é' on line 3
+    (root / "info.csv").write_bytes(b"\n".join(lines))
+    report = ProblemReport()
+    anns = read_inlab(root, left_right="image", report=report, on_error="skip")
+    assert len(anns) == 3
+    assert [(p.where, p.problem) for p in report.errors] == [
+        (f"{root / 'info.csv'}:3", "column category_name: byte 0xe9 is not UTF-8 text (save the CSV as UTF-8)")
+    ]

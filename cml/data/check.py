@@ -11,6 +11,7 @@ from cml.data.errors import DataError, ProblemReport
 from cml.data.readers import FORMATS, read_dataset
 from cml.data.schema import load_sample
 from cml.data.tables import category_name
+from cml.errors import UserError, run_cli
 
 
 def check_dataset(
@@ -44,17 +45,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     chk.add_argument("--format", default="auto", choices=("auto", *FORMATS))
     chk.add_argument("--left-right", choices=("wearer", "image"), default=None, help="In-Lab/CTU convention")
     args = parser.parse_args(argv)
-    try:
-        good, counts, report = check_dataset(args.root, format=args.format, left_right=args.left_right)
-    except (DataError, ValueError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    print(f"{args.root}: {good} sample(s) read")
+    return run_cli("cml-data", lambda: _check(args.root, args.format, args.left_right))
+
+
+def _check(root: str, format: str, left_right: str | None) -> int:
+    good, counts, report = check_dataset(root, format=format, left_right=left_right)
+    print(f"{root}: {good} sample(s) read")
     for name, n in sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])):
         print(f"  {name:<14} {n}")
     print(report.summary())
+    if good == 0 and not report.errors:
+        raise UserError(f"{root}: the dataset holds no sample (an annotation file with a header only?)")
     return 1 if report.errors else 0
-
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -26,7 +26,8 @@ import numpy as np
 
 from cml.data.errors import DataError, OnError, ProblemReport, raise_or_record
 from cml.data.schema import Annotation, check_annotation, empty_landmarks
-from cml.data.tables import FLIP_INDICES, LANDMARK_KEYS, NO_CATEGORY, category_index, category_name
+from cml.data.tables import FLIP_INDICES, LANDMARK_KEYS, NO_CATEGORY, NUM_CATEGORIES, category_index, category_name
+from cml.errors import UserError
 
 LeftRight = Literal["wearer", "image"]
 #: Attribute columns ``attr_0 .. attr_999`` (DeepFashion's 1000 attributes).
@@ -141,13 +142,14 @@ def read_inlab(
     if path.is_dir():
         path = path / "info.csv"
     if left_right not in ("wearer", "image"):
-        raise ValueError(f"left_right must be 'wearer' or 'image', got {left_right!r}")
+        raise UserError(f"left_right must be 'wearer' or 'image', got {left_right!r}")
     if not path.is_file():
         raise DataError(path, "annotation CSV not found")
     folder = path.parent
     image_dirs = [folder / "images", folder]
     out: list[Annotation] = []
-    with path.open(newline="", encoding="utf-8") as f:
+    # a byte that is not UTF-8 spoils its row only (named with its line), not the whole file
+    with path.open(newline="", encoding="utf-8", errors="surrogateescape") as f:
         reader = csv.DictReader(f)
         fields = reader.fieldnames or []
         missing = [c for c in REQUIRED if c not in fields]
@@ -158,6 +160,7 @@ def read_inlab(
         for row in reader:
             line = reader.line_num
             try:
+                _check_utf8(row, path, line)
                 out_ann = _parse_row(row, path, line, image_dirs, has_inpic, attr_cols, left_right)
                 if split is not None and out_ann.split != split:
                     continue
@@ -165,6 +168,17 @@ def read_inlab(
             except DataError as e:
                 raise_or_record(e, report, on_error)
     return out
+
+
+def _check_utf8(row: dict[str, str | None], path: Path, line: int) -> None:
+    """Raise a DataError naming the column of the first byte that did not decode as UTF-8."""
+    for col, value in row.items():
+        if not isinstance(value, str):
+            continue
+        bad = next((ch for ch in value if "\udc80" <= ch <= "\udcff"), None)
+        if bad is not None:
+            byte = ord(bad) - 0xDC00
+            raise DataError(path, f"column {col}: byte 0x{byte:02x} is not UTF-8 text (save the CSV as UTF-8)", line)
 
 
 def _parse_row(
@@ -200,13 +214,31 @@ def _parse_row(
         raise DataError(path, f"category_label must be a whole number, got {label}", line)
     category = int(label)
     cname = (row.get("category_name") or "").strip()
+    if category != NO_CATEGORY and not 0 <= category < NUM_CATEGORIES:
+        named_as = ""
+        if cname:
+            try:
+                named_as = f"; category_name {cname!r} is category {category_index(cname)}"
+            except KeyError:
+                named_as = f"; category_name {cname!r} is not a category either"
+        raise DataError(
+            path,
+            f"category_label {category} is not a category index (0..{NUM_CATEGORIES - 1} for DeepFashion's "
+            f"{NUM_CATEGORIES} categories, -1 for none){named_as}",
+            line,
+        )
     if category != NO_CATEGORY and cname:
         try:
             named = category_index(cname)
         except KeyError as e:
             raise DataError(path, f"unknown category_name {cname!r}", line) from e
         if named != category:
-            raise DataError(path, f"category_label {category} disagrees with category_name {cname!r}", line)
+            raise DataError(
+                path,
+                f"category_label {category} disagrees with category_name {cname!r} (that name is category {named}; "
+                f"{category} is {category_name(category)!r})",
+                line,
+            )
     lms, vis, inpic = empty_landmarks()
     for i, k in enumerate(LANDMARK_KEYS):
         vis[i] = num(f"lm_{k}_vis") > 0

@@ -10,6 +10,7 @@ from cml.data.deepfashion import read_deepfashion
 from cml.data.errors import DataError, OnError, ProblemReport
 from cml.data.inlab import LeftRight, read_inlab
 from cml.data.schema import Annotation
+from cml.errors import UserError
 
 Format = Literal["auto", "deepfashion", "fld", "inlab", "ctu"]
 FORMATS = ("deepfashion", "fld", "inlab", "ctu")
@@ -70,13 +71,15 @@ def read_dataset(
     if fmt == "inlab":
         lr = left_right or _manifest_left_right(Path(root))
         if lr is None:
-            raise ValueError(
-                f"{root}: In-Lab CSVs need left_right='wearer' (the published set) or 'image' (cml-synth output)"
+            raise UserError(
+                f"{root}: say which left/right convention this In-Lab CSV uses: 'wearer' (the published In-Lab set) "
+                "or 'image' (cml-synth output): cml-data check --left-right wearer, data.left_right=wearer for "
+                "cml-train / cml-eval, or \"left_right\" in a manifest.json beside the CSV"
             )
         return read_inlab(root, left_right=lr, split=split, report=report, on_error=on_error)
     if fmt == "ctu":
         return read_ctu_folder(root, left_right=left_right or "wearer", report=report, on_error=on_error)
-    raise ValueError(f"unknown format {fmt!r}; expected one of {FORMATS} or 'auto'")
+    raise UserError(f"unknown format {fmt!r}; expected one of {FORMATS} or 'auto'")
 
 
 def _manifest_left_right(root: Path) -> LeftRight | None:
