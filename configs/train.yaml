@@ -11,7 +11,8 @@ defaults:
 
 task_name: train
 seed: 0
-# Where this run writes checkpoints, TensorBoard events and reports (the Hydra run directory by default).
+# Where this run writes checkpoints, TensorBoard events, metrics.json and reports (the Hydra run directory by
+# default; cml-train puts Hydra's own files in the same folder when out_dir is given).
 out_dir: ${hydra:runtime.output_dir}
 device: auto            # auto | cpu | cuda | cuda:N
 deterministic: true     # torch.use_deterministic_algorithms; bitwise-reproducible on CPU
@@ -29,6 +30,7 @@ train:
   max_steps: null         # stop after this many optimizer steps in total (tests, smoke runs)
   max_time_s: null        # stop cleanly (with a checkpoint) after this wall time
   checkpoint_every_steps: 0    # also write last.pt mid-epoch every N steps (0 = only at epoch ends)
+  keep_epochs: 2          # epoch_NNN.pt files kept besides last/best/best_<stage> (newest first; null = all)
   log_every_steps: 10
   grad_clip_norm: null
   val_images: 8           # validation images drawn into TensorBoard each epoch

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Any
 
@@ -14,6 +15,7 @@ from cml.data.errors import ProblemReport
 from cml.data.readers import read_dataset
 from cml.data.schema import Annotation
 from cml.data.transforms import build_augment
+from cml.errors import MissingPathError, UserError
 from cml.models.network import LandmarkCategoryNet
 
 
@@ -23,10 +25,16 @@ def resolve_path(path: str | Path) -> Path:
 
 
 def read_all(data_cfg: DictConfig, report: ProblemReport | None = None) -> list[Annotation]:
-    """Every annotation record of the configured dataset (read once; bad records go to ``report``)."""
+    """Every annotation record of the configured dataset (read once; bad records go to ``report``).
+
+    Raises:
+        MissingPathError: when ``data.root`` does not exist, with the config's ``missing_hint`` (or the
+            ``cml-synth`` command that renders a synthetic set).
+    """
     root = resolve_path(data_cfg.root)
     if not root.exists():
-        raise FileNotFoundError(f"dataset root {root} does not exist (data.root={data_cfg.root})")
+        hint = missing_hint(data_cfg)
+        raise MissingPathError(f"dataset root {root} does not exist (data.root={data_cfg.root}); {hint}")
     return read_dataset(
         root,
         format=data_cfg.format,
@@ -34,6 +42,65 @@ def read_all(data_cfg: DictConfig, report: ProblemReport | None = None) -> list[
         report=report,
         on_error=data_cfg.get("on_error", "raise"),
     )
+
+
+def render_command(data_cfg: DictConfig) -> list[str] | None:
+    """The ``cml-synth`` command line that renders a synthetic set's ``data.root`` (``None`` for other data)."""
+    spec = data_cfg.get("render")
+    if not spec:
+        return None
+    cmd = ["cml-synth", str(data_cfg.root), "--count", str(spec.count), "--seed", str(spec.get("seed", 0))]
+    cmd += ["--mode", str(spec.get("mode", "geometric"))]
+    if spec.get("size"):
+        cmd += ["--size", *(str(v) for v in spec.size)]
+    if spec.get("garments"):
+        cmd += ["--garments", *(str(g) for g in spec.garments)]
+    return cmd
+
+
+def missing_hint(data_cfg: DictConfig) -> str:
+    """What to do about a missing ``data.root``, in words."""
+    cmd = render_command(data_cfg)
+    if cmd is not None:
+        return (
+            f"render it first with `{' '.join(cmd)}` (about 2 minutes on 2 cores), or let cml-train do it: "
+            "data.render_if_missing=true; or point data.root at a dataset folder"
+        )
+    return str(data_cfg.get("missing_hint") or "point data.root at the dataset folder")
+
+
+def render_if_missing(data_cfg: DictConfig) -> bool:
+    """Render a missing synthetic ``data.root`` with ``cml-synth`` when ``data.render_if_missing`` asks for it.
+
+    ``cml-synth`` runs in a child process (its EGL context stays out of the training process); a progress bar
+    counts the samples it has written. Returns whether it rendered.
+
+    Raises:
+        UserError: when ``cml-synth`` fails.
+    """
+    cmd = render_command(data_cfg)
+    root = resolve_path(data_cfg.root)
+    if cmd is None or root.exists() or not data_cfg.get("render_if_missing"):
+        return False
+    import subprocess
+    import sys
+
+    from tqdm import tqdm
+
+    count = int(data_cfg.render.count)
+    print(f"data.render_if_missing: rendering {count} synthetic samples into {root} with `{' '.join(cmd)}`")
+    args = [sys.executable, "-m", "cml.robot.sim.synth", str(root), *cmd[2:]]
+    with subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True) as proc:
+        with tqdm(total=count, desc="cml-synth", unit="sample", dynamic_ncols=True) as bar:
+            while proc.poll() is None:
+                done = len(list((root / "gt").glob("*.json"))) if (root / "gt").is_dir() else 0
+                bar.update(done - bar.n)
+                time.sleep(0.5)
+            bar.update(count - bar.n if proc.returncode == 0 else 0)
+        stderr = proc.stderr.read() if proc.stderr is not None else ""
+    if proc.returncode != 0:
+        raise UserError(f"rendering {root} failed (exit {proc.returncode}): {stderr.strip()[-2000:]}")
+    return True
 
 
 def select_split(annotations: list[Annotation], split: str | None) -> list[Annotation]:
@@ -49,10 +116,17 @@ def make_dataset(
     size = int(cfg.model.input_size)
     hm = int(data_cfg.get("heatmap_size") or size)
     augment = None
+    bbox_jitter = 0.0
     if train:
         aug_cfg: dict[str, Any] = OmegaConf.to_container(cfg.augment, resolve=True)  # type: ignore[assignment]
-        if aug_cfg.get("rotation") or aug_cfg.get("elastic"):
-            augment = build_augment(rotation=aug_cfg.get("rotation"), elastic=aug_cfg.get("elastic"), seed=cfg.seed)
+        if aug_cfg.get("rotation") or aug_cfg.get("elastic") or aug_cfg.get("photometric"):
+            augment = build_augment(
+                rotation=aug_cfg.get("rotation"),
+                elastic=aug_cfg.get("elastic"),
+                photometric=aug_cfg.get("photometric"),
+                seed=cfg.seed,
+            )
+        bbox_jitter = float(aug_cfg.get("bbox_jitter") or 0.0)
     return LandmarkDataset(
         annotations,
         input_size=(size, size),
@@ -60,8 +134,10 @@ def make_dataset(
         sigma=float(data_cfg.sigma),
         bbox_enlarge=float(data_cfg.bbox_enlarge),
         augment=augment,
+        bbox_jitter=bbox_jitter,
         seed=int(cfg.seed),
         on_error=data_cfg.get("on_error", "raise"),
+        heatmap_output=str(cfg.model.get("heatmap_output", "spatial_softmax")),
     )
 
 
@@ -70,6 +146,11 @@ def resolve_device(name: str) -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     return torch.device(name)
+
+
+def dataset_label(cfg: DictConfig) -> str:
+    """The evaluated dataset's name in metrics and folder names: ``dataset_name`` if set, else the root's name."""
+    return str(cfg.get("dataset_name") or resolve_path(cfg.data.root).name)
 
 
 def build_model(cfg: DictConfig) -> LandmarkCategoryNet:

@@ -1,6 +1,7 @@
 # CTU Color and Depth Image Dataset of Spread Garments (cloA*.yaml + cloC/cloD PNGs under root).
 format: ctu
 root: ${paths.shared_data}/ctu-samples
+missing_hint: "the shared datasets folder is paths.shared_data=${paths.shared_data}: set CML_SHARED_DATA=/path/to/datasets or pass paths.shared_data=/path/to/datasets (or data.root=/path/to/ctu-samples)"
 left_right: wearer      # CTU labels the wearer's left; swapped to our image-left while reading
 train_split: null
 val_split: null

@@ -1,6 +1,7 @@
 # DeepFashion Category and Attribute Prediction benchmark (Anno/, Eval/, img/ under root).
 format: deepfashion
 root: ${paths.shared_data}/deepfashion
+missing_hint: "DeepFashion is not shipped with cml: download the Category and Attribute Prediction benchmark (Anno/, Eval/, img/) and pass data.root=/path/to/it, or paths.shared_data=/path/to/datasets holding deepfashion/ (now ${paths.shared_data}; CML_SHARED_DATA sets it too)"
 left_right: null
 train_split: train
 val_split: val

@@ -1,6 +1,7 @@
 # In-Lab robot images (info.csv + images/ under root).
 format: inlab
 root: ${paths.shared_data}/inlab-dev
+missing_hint: "the shared datasets folder is paths.shared_data=${paths.shared_data}: set CML_SHARED_DATA=/path/to/datasets or pass paths.shared_data=/path/to/datasets (or data.root=/path/to/inlab-dev)"
 left_right: wearer      # the published set labels the wearer's left; swapped to our image-left while reading
 train_split: null
 val_split: val
