@@ -181,8 +181,9 @@ def test_torchrun_two_processes_match_one_process_gradients(tiny_data: Path, tmp
     worst = max(float((g1[k] - g2[k]).abs().max()) for k in g1)
     assert worst < 1e-5, worst
     assert any(float(g.abs().max()) > 1e-4 for g in g1.values())  # not trivially zero
-    # rank 0 alone wrote the checkpoint and the events
+    # rank 0 alone wrote the checkpoint and the events, and printed what it trained
     assert (two / "checkpoints" / "last.pt").is_file() and len(list((two / "tb").glob("events.*"))) == 1
+    assert r2.stdout.count("'global_step': 1.0") == 1 and r2.stdout.count("trained 1 optimizer steps") == 1
 
 
 def test_corrupt_samples_are_skipped_and_reported(tiny_data: Path, tmp_path: Path) -> None:
@@ -227,3 +228,73 @@ def test_train_one_epoch_drives_a_tiny_model_and_stops_at_max_steps(tiny_data: P
     whole = train_one_epoch(model, loader, optimizer, loss_fn=loss_fn, device=torch.device("cpu"),
                             state=TrainState(), loop=LoopSettings())  # fmt: skip
     assert (whole.finished, whole.stop_reason, whole.steps) == (True, "", 2)
+
+
+def test_checkpoints_are_bounded_and_the_log_says_what_is_kept(
+    tiny_data: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "run"
+    cfg = compose_cfg(tiny_overrides(tiny_data, out, "train.max_epochs=4", "train.stages=[landmarks]", "augment=none",
+                                     "train.early_stopping_patience=0", "train.keep_epochs=2"))  # fmt: skip
+    train(cfg)
+    names = sorted(p.name for p in (out / "checkpoints").iterdir())
+    assert names == ["best.pt", "best_landmarks.pt", "epoch_003.pt", "epoch_004.pt", "last.pt"]
+    log = capsys.readouterr().out
+    assert "last.pt, best.pt, best_<stage>.pt and the newest 2 epoch_NNN.pt (train.keep_epochs)" in log
+    assert "trained 8 optimizer steps x batch 4 = 32 samples (8 training samples, 4 epochs" in log
+
+
+def test_prune_epoch_checkpoints_keeps_the_newest_and_never_last_or_best(tmp_path: Path) -> None:
+    names = ["epoch_009.pt", "epoch_010.pt", "epoch_1000.pt", "epoch_011.pt", "last.pt", "best.pt", "best_whole.pt"]
+    for name in names:
+        (tmp_path / name).write_bytes(b"x")
+    deleted = ckpt.prune_epoch_checkpoints(tmp_path, 2)
+    assert sorted(p.name for p in deleted) == ["epoch_009.pt", "epoch_010.pt"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["best.pt", "best_whole.pt", "epoch_011.pt",
+                                                          "epoch_1000.pt", "last.pt"]  # fmt: skip
+    assert ckpt.prune_epoch_checkpoints(tmp_path, None) == [] and len(list(tmp_path.iterdir())) == 5
+
+
+def test_a_stop_mid_epoch_leaves_best_pt_and_its_metrics(tiny_data: Path, tmp_path: Path) -> None:
+    from cml.train.metrics_file import read_metrics_json
+
+    out = tmp_path / "run"
+    result = train(compose_cfg(tiny_overrides(tiny_data, out, "train.max_steps=1", "train.stages=[landmarks]",
+                                              "augment=none")))  # fmt: skip
+    assert result["global_step"] == 1 and result["stopped"] == 1.0  # stopped after 1 of the epoch's 2 steps
+    best = ckpt.load_checkpoint(out / "checkpoints" / "best.pt")
+    assert best["global_step"] == 1 and best["state"]["step_in_epoch"] == 1
+    metrics = read_metrics_json(out / "metrics.json")
+    assert metrics["model"] == str(out / "checkpoints" / "best.pt") and metrics["split"] == "val"
+    assert metrics["ne"]["average"] == pytest.approx(result["val_ne"]) and metrics["num_samples"] == 4
+
+
+def test_a_training_set_smaller_than_a_batch_fails_before_anything_is_written(tiny_data: Path, tmp_path: Path) -> None:
+    from cml.errors import UserError
+
+    out = tmp_path / "run"
+    with pytest.raises(UserError, match=r"8 training sample\(s\) \(split 'train'\) but train.batch_size=16"):
+        train(compose_cfg(tiny_overrides(tiny_data, out, "train.batch_size=16")))
+    assert not out.exists()
+
+
+def test_an_epoch_whose_batches_are_all_skipped_is_an_error(tiny_data: Path, tmp_path: Path) -> None:
+    from cml.errors import UserError
+
+    root = tmp_path / "broken"
+    shutil.copytree(tiny_data, root)
+    for img in (root / "images").iterdir():
+        img.write_bytes(b"not a png")
+    with pytest.raises(UserError, match=r"landmarks epoch 0 took no optimizer step: every batch was skipped"):
+        train(compose_cfg(tiny_overrides(root, tmp_path / "run", "train.stages=[landmarks]", "augment=none")))
+
+
+def test_render_if_missing_renders_a_missing_synthetic_set(tmp_path: Path) -> None:
+    from cml.train.builders import read_all, render_if_missing
+
+    root = tmp_path / "data" / "synthetic"
+    cfg = compose_cfg([f"data.root={root}", "data.render.count=3", "data.render.size=[64,48]",
+                       "data.render_if_missing=true", f"out_dir={tmp_path}"])  # fmt: skip
+    assert render_if_missing(cfg.data) is True
+    assert len(read_all(cfg.data)) == 3
+    assert render_if_missing(cfg.data) is False  # present now: nothing to do

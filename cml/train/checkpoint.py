@@ -17,6 +17,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from cml.errors import MissingPathError, UserError
+
 CHECKPOINT_FORMAT = "cml.checkpoint/1"
 
 
@@ -77,21 +79,54 @@ def save_checkpoint(path: str | Path, state: dict[str, Any]) -> Path:
     return path
 
 
+def read_checkpoint_file(path: str | Path, map_location: str | torch.device = "cpu") -> Any:
+    """``torch.load(path, weights_only=True)`` with every way a file can be unusable turned into one clear error.
+
+    Raises:
+        MissingPathError: when ``path`` does not exist; UserError: naming the file when it is a folder, an ONNX
+        model, empty, truncated, or not a torch file.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise MissingPathError(f"{path}: checkpoint file not found")
+    if path.is_dir():
+        raise UserError(f"{path} is a folder, not a checkpoint file (the run's checkpoints are in checkpoints/*.pt)")
+    if path.suffix == ".onnx":
+        raise UserError(f"{path} is an ONNX model, not a checkpoint (cml-eval takes it as onnx={path})")
+    if path.stat().st_size == 0:
+        raise UserError(f"{path}: not a readable checkpoint (the file is empty)")
+    try:
+        return torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as e:  # truncated zip, pickle error, ...
+        detail = str(e).strip().splitlines()[0] if str(e).strip() else ""
+        raise UserError(f"{path}: not a readable checkpoint ({type(e).__name__}: {detail[:200]})") from e
+
+
 def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
     """Load a checkpoint written by :func:`save_checkpoint`.
 
     Raises:
-        ValueError: naming the file when it is not a whole cml checkpoint.
+        UserError: naming the file when it is not a whole cml checkpoint (a ``ValueError``).
     """
-    path = Path(path)
-    try:
-        state = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as e:  # truncated zip, pickle error, ...
-        raise ValueError(f"{path}: not a readable checkpoint ({type(e).__name__}: {e})") from e
+    state = read_checkpoint_file(path, map_location)
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
         found = state.get("format") if isinstance(state, dict) else type(state).__name__
-        raise ValueError(f"{path}: not a cml checkpoint (format {found!r}, expected {CHECKPOINT_FORMAT!r})")
+        raise UserError(f"{path}: not a cml checkpoint (format {found!r}, expected {CHECKPOINT_FORMAT!r})")
     return state
+
+
+def prune_epoch_checkpoints(directory: str | Path, keep: int | None) -> list[Path]:
+    """Delete all but the newest ``keep`` ``epoch_NNN.pt`` files in ``directory`` (``None``: keep all).
+
+    ``last.pt``, ``best.pt`` and ``best_<stage>.pt`` are never touched. Returns the deleted files.
+    """
+    if keep is None:
+        return []
+    epochs = sorted(Path(directory).glob("epoch_*.pt"), key=lambda p: (len(p.stem), p.stem))
+    doomed = epochs[: max(0, len(epochs) - keep)]
+    for p in doomed:
+        p.unlink(missing_ok=True)
+    return doomed
 
 
 def latest_checkpoint(directory: str | Path) -> tuple[Path, dict[str, Any]] | None:
@@ -106,7 +141,7 @@ def latest_checkpoint(directory: str | Path) -> tuple[Path, dict[str, Any]] | No
             continue
         try:
             state = load_checkpoint(p)
-        except ValueError:
+        except UserError:
             continue
         key = (int(state.get("global_step", -1)), 1 if p.name == "last.pt" else 0)
         if best is None or key > best[0]:

@@ -38,13 +38,32 @@ from torch.utils.data import DataLoader
 from cml.data.dataset import LandmarkDataset, collate_skip, item_image, record_skipped
 from cml.data.errors import ProblemReport
 from cml.data.tables import LANDMARK_SHORT, NO_CATEGORY
+from cml.errors import UserError
 from cml.metrics import NEResult
 from cml.models.losses import LandmarkCategoryLoss
 from cml.models.network import LandmarkCategoryNet
 from cml.train import checkpoint as ckpt
-from cml.train.builders import build_model, make_dataset, read_all, resolve_device, select_split
-from cml.train.distributed import DistInfo, all_reduce_sum, broadcast_flag, cleanup_distributed, init_distributed
+from cml.train.builders import (
+    build_model,
+    dataset_label,
+    make_dataset,
+    read_all,
+    render_command,
+    render_if_missing,
+    resolve_device,
+    select_split,
+)
+from cml.train.config_checks import check_train_config
+from cml.train.distributed import (
+    DistInfo,
+    all_reduce_sum,
+    broadcast_flag,
+    broadcast_object,
+    cleanup_distributed,
+    init_distributed,
+)
 from cml.train.evaluate import Predictions, denormalize, make_loader, predict, score, torch_forward
+from cml.train.metrics_file import build_metrics, write_metrics_json
 from cml.train.sampler import EpochSampler
 
 
@@ -145,16 +164,23 @@ def seed_everything(seed: int) -> None:
 def train(cfg: DictConfig) -> dict[str, float]:
     """Train the configured model; returns the final validation metrics of the last stage.
 
-    Writes under ``cfg.out_dir``: ``checkpoints/{epoch_NNN,last,best}.pt``, ``tb/`` (TensorBoard events),
-    ``history.json``, ``data_report.json``, ``config.yaml``.
+    Writes under ``cfg.out_dir``: ``checkpoints/`` (``last.pt``, ``best.pt``, ``best_<stage>.pt`` and the newest
+    ``train.keep_epochs`` ``epoch_NNN.pt``), ``metrics.json`` (the validation of ``best.pt``, for
+    ``cml-eval --compare``), ``tb/`` (TensorBoard events), ``history.json``, ``data_report.json``, ``config.yaml``.
+
+    Raises:
+        UserError: before the first epoch, for a config value that cannot work, missing data, or a training set
+            too small for a single optimizer step; later, for an epoch in which every batch was skipped.
     """
-    out_dir = Path(cfg.out_dir).expanduser().resolve()
+    check_train_config(cfg)
     device = resolve_device(cfg.device)
     info = init_distributed(device)
     if device.type == "cuda" and info.enabled:
         device = torch.device("cuda", info.local_rank)
         torch.cuda.set_device(device)
     try:
+        # each rank resolved its own timestamped default; rank 0's is the run's
+        out_dir = broadcast_object(Path(cfg.out_dir).expanduser().resolve(), info)
         return _train(cfg, out_dir, device, info)
     finally:
         cleanup_distributed()
@@ -175,6 +201,7 @@ class _Run:
     report: ProblemReport
     state: TrainState
     loop: LoopSettings
+    start_time: float
     writer: Any = None
 
     @property
@@ -188,11 +215,20 @@ class _Run:
 
 def _train(cfg: DictConfig, out_dir: Path, device: torch.device, info: DistInfo) -> dict[str, float]:
     _configure_determinism(cfg, device, info)
-    if info.is_main:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        (out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+    if cfg.data.get("render_if_missing") and render_command(cfg.data) is not None:
+        if info.enabled:
+            raise UserError("data.render_if_missing does not run under torchrun: render the data first")
+        render_if_missing(cfg.data)
     report = ProblemReport()
     train_ds, val_ds = _datasets(cfg, report)
+    steps_per_epoch = _check_steps_per_epoch(cfg, train_ds, info)
+    if info.is_main:  # nothing is written before the data is known to train
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+        keep = cfg.train.keep_epochs
+        epochs = "every epoch_NNN.pt" if keep is None else f"the newest {keep} epoch_NNN.pt"
+        print(f"training {len(train_ds)} samples, {steps_per_epoch} steps per epoch; checkpoints in "
+              f"{out_dir / 'checkpoints'}: last.pt, best.pt, best_<stage>.pt and {epochs} (train.keep_epochs)")
     model = build_model(cfg).to(device)
     loss_fn: LandmarkCategoryLoss = instantiate(cfg.loss).to(device)
     state = TrainState()
@@ -200,8 +236,9 @@ def _train(cfg: DictConfig, out_dir: Path, device: torch.device, info: DistInfo)
     if resume_blob is not None:
         model.load_state_dict(resume_blob["model"])
         state = TrainState(**resume_blob["state"])
+    start = time.monotonic()
     run = _Run(cfg, out_dir, device, info, model, loss_fn, train_ds, val_ds, report, state,
-               LoopSettings.from_config(cfg, device, time.monotonic()))  # fmt: skip
+               LoopSettings.from_config(cfg, device, start), start)  # fmt: skip
     if info.is_main:
         from torch.utils.tensorboard import SummaryWriter
 
@@ -216,6 +253,7 @@ def _train(cfg: DictConfig, out_dir: Path, device: torch.device, info: DistInfo)
         _write_history(out_dir, state)
         if report.problems:
             print(f"data report: {report.summary()}")
+        print(_summary(run, stop_reason))
     result = dict(last_metrics)
     result.update({"global_step": float(state.global_step), "skipped_samples": float(len(report.errors))})
     if stop_reason:
@@ -238,11 +276,31 @@ def _datasets(cfg: DictConfig, report: ProblemReport) -> tuple[LandmarkDataset, 
     train_anns = select_split(annotations, cfg.data.get("train_split"))
     val_anns = select_split(annotations, cfg.data.get("val_split"))
     if not train_anns or not val_anns:
-        raise ValueError(
+        raise UserError(
             f"{cfg.data.root}: {len(train_anns)} training and {len(val_anns)} validation samples "
             f"(splits {cfg.data.get('train_split')!r} / {cfg.data.get('val_split')!r}); both must be non-empty"
         )
     return make_dataset(cfg, train_anns, train=True), make_dataset(cfg, val_anns, train=False)
+
+
+def _check_steps_per_epoch(cfg: DictConfig, train_ds: LandmarkDataset, info: DistInfo) -> int:
+    """Optimizer steps in one epoch; a UserError when there would be none (the last partial batch is dropped)."""
+    bs = int(cfg.train.batch_size)
+    if bs % info.world_size:
+        raise UserError(f"train.batch_size={bs} must be divisible by the number of processes ({info.world_size})")
+    per_rank = bs // info.world_size
+    steps = -(-len(train_ds) // info.world_size) // per_rank
+    if steps == 0:
+        n, split = len(train_ds), cfg.data.get("train_split")
+        ranks = f" over {info.world_size} processes" if info.enabled else ""
+        cmd = render_command(cfg.data)
+        more = f" (render more: {' '.join(cmd)} with a larger --count)" if cmd else ""
+        raise UserError(
+            f"{cfg.data.root}: {n} training sample(s) (split {split!r}) but train.batch_size={bs}{ranks}: the last "
+            f"partial batch is dropped, so no epoch would take an optimizer step. Use at least {bs} training "
+            f"samples{more}, or train.batch_size={max(info.world_size, n - n % info.world_size)} or lower"
+        )
+    return steps
 
 
 def _run_stages(run: _Run, resume_blob: dict[str, Any] | None) -> tuple[dict[str, float], str]:
@@ -274,14 +332,19 @@ def _run_stages(run: _Run, resume_blob: dict[str, Any] | None) -> tuple[dict[str
             hooks.desc = f"{stage} epoch {state.epoch}"
             result = train_one_epoch(net, loader, optimizer, loss_fn=run.loss_fn, device=run.device, state=state,
                                      loop=run.loop, hooks=hooks)  # fmt: skip
+            if result.finished and state.step_in_epoch == 0:
+                raise UserError(
+                    f"{stage} epoch {state.epoch} took no optimizer step: every batch was skipped. "
+                    f"{run.report.summary(max_lines=5)}"
+                )
             if result.finished:
                 scheduler.step()
                 last_metrics = _end_epoch(run, optimizer, scheduler, stage)
             if result.stop_reason:
                 break
         if result.stop_reason:
-            if not result.finished:  # stopped mid-epoch: report the model as it was left
-                last_metrics, _ = _val_metrics(run)
+            if not result.finished:  # stopped mid-epoch: report (and keep, when best) the model as it was left
+                last_metrics = _stopped_mid_epoch(run, optimizer, scheduler, stage)
             return last_metrics, result.stop_reason
         state.stage_index += 1
         state.epoch = 0
@@ -436,9 +499,7 @@ def _end_epoch(run: _Run, optimizer: torch.optim.Optimizer, scheduler: Any, stag
     """Validate, log, update early stopping, and checkpoint (epoch file, last, best)."""
     cfg, state, info = run.cfg, run.state, run.info
     metrics, (pred, ne, topk) = _val_metrics(run)
-    monitored = float(ne.average)
-    if stage == "whole" and run.has_categories and topk is not None:
-        monitored = 1.0 - float(topk[1])
+    monitored = _monitored(run, stage, ne, topk)
     improved = monitored < state.best - 1e-9
     state.best = min(state.best, monitored)
     state.bad_epochs = 0 if improved else state.bad_epochs + 1
@@ -455,11 +516,74 @@ def _end_epoch(run: _Run, optimizer: torch.optim.Optimizer, scheduler: Any, stag
     if info.is_main:
         ckpt.save_checkpoint(run.ckpt_dir / f"epoch_{state.global_epoch:03d}.pt", blob)
         ckpt.save_checkpoint(run.ckpt_dir / "last.pt", blob)
+        ckpt.prune_epoch_checkpoints(run.ckpt_dir, cfg.train.keep_epochs)
         if improved:
-            ckpt.save_checkpoint(run.ckpt_dir / f"best_{stage}.pt", blob)
-            ckpt.save_checkpoint(run.ckpt_dir / "best.pt", blob)
+            _save_best(run, blob, stage, ne, topk)
         _write_history(run.out_dir, state)
     return metrics
+
+
+def _monitored(run: _Run, stage: str, ne: NEResult, topk: dict[int, float] | None) -> float:
+    """The early-stopping metric (lower is better): NE, or 1 − top-1 in the ``whole`` stage of labelled data."""
+    if stage == "whole" and run.has_categories and topk is not None:
+        return 1.0 - float(topk[1])
+    return float(ne.average)
+
+
+def _save_best(run: _Run, blob: dict[str, Any], stage: str, ne: NEResult, topk: dict[int, float] | None) -> None:
+    """``best_<stage>.pt``, ``best.pt`` and the ``metrics.json`` of their validation (rank 0 only)."""
+    ckpt.save_checkpoint(run.ckpt_dir / f"best_{stage}.pt", blob)
+    best = ckpt.save_checkpoint(run.ckpt_dir / "best.pt", blob)
+    state = run.state
+    metrics = build_metrics(
+        dataset_label(run.cfg), ne=ne, swap_if_better=False, topk=topk, split=run.cfg.data.get("val_split"),
+        model=str(best), num_samples=ne.num_samples,
+        extra={"source": "cml-train validation of best.pt", "stage": stage, "epoch": state.global_epoch,
+               "global_step": state.global_step},
+    )  # fmt: skip
+    write_metrics_json(run.out_dir / "metrics.json", metrics)
+
+
+def _stopped_mid_epoch(run: _Run, optimizer: torch.optim.Optimizer, scheduler: Any, stage: str) -> dict[str, float]:
+    """Validate the model as a mid-epoch stop left it; it becomes ``best.pt`` when it beats the stage's best.
+
+    The early-stopping state is left as ``last.pt`` holds it, so a resumed run continues exactly.
+    """
+    metrics, (_, ne, topk) = _val_metrics(run)
+    better = not (run.ckpt_dir / "best.pt").exists() or _monitored(run, stage, ne, topk) < run.state.best - 1e-9
+    if broadcast_flag(better, run.info, run.device):  # rank 0 decides: the blob is collective
+        blob = _checkpoint_blob(run.cfg, run.model, optimizer, scheduler, run.state, run.info)  # collective
+        if run.info.is_main:
+            _save_best(run, blob, stage, ne, topk)
+    return metrics
+
+
+def _summary(run: _Run, stop_reason: str) -> str:
+    """What the run trained: steps, samples, the best validation and where its checkpoint is."""
+    state, cfg = run.state, run.cfg
+    bs = int(cfg.train.batch_size)
+    stopped = f"; stopped by {stop_reason}" if stop_reason else ""
+    lines = [
+        f"trained {state.global_step} optimizer steps x batch {bs} = {state.global_step * bs} samples "
+        f"({len(run.train_ds)} training samples, {state.global_epoch} epochs, stages {list(cfg.train.stages)}) "
+        f"in {time.monotonic() - run.start_time:.1f} s{stopped}"
+    ]
+    metrics_path = run.out_dir / "metrics.json"
+    best = run.ckpt_dir / "best.pt"
+    if metrics_path.is_file() and best.is_file():
+        m = json.loads(metrics_path.read_text())
+        extra = m.get("extra", {})
+        top1 = m.get("topk", {}).get("1")
+        acc = f", top-1 {100 * top1:.1f}%" if top1 is not None else ""
+        ne_avg = m.get("ne", {}).get("average")
+        ne_txt = f"{ne_avg:.4f}" if ne_avg is not None else "n/a"
+        lines.append(
+            f"best validation ({m.get('split')} split, {m.get('num_samples')} samples): NE {ne_txt}{acc} "
+            f"(stage {extra.get('stage')}, step {extra.get('global_step')}) -> {best}"
+        )
+        lines.append(f"its metrics: {metrics_path} (cml-eval --compare {run.out_dir} ...)")
+    lines.append(f"last checkpoint: {run.ckpt_dir / 'last.pt'}")
+    return "\n".join(lines)
 
 
 def _find_resume(resume: str, ckpt_dir: Path) -> dict[str, Any] | None:
