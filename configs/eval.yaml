@@ -12,7 +12,8 @@ checkpoint: null          # path to a cml checkpoint (.pt)
 onnx: null                # or path to an exported ONNX model (evaluated with onnxruntime)
 name: null                # row name in the tables (default: the file name)
 split: ${data.test_split}
-out_dir: outputs/eval/${data.format}
+out_dir: null             # default outputs/eval/<dataset>[-<split>]/<model>, so evaluations never overwrite each other
 batch_size: 16
 gallery_size: 12
+max_skipped: 0.05         # fail (exit 2) when more than this fraction of the split could not be evaluated
 device: auto

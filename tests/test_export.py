@@ -185,8 +185,9 @@ def test_cml_export_from_a_checkpoint(tmp_path: Path, capsys: pytest.CaptureFixt
     assert export_main(["--model", "small", "--input-size", "64", "--out", str(fresh)]) == 0
     assert "FRESHLY INITIALISED" in capsys.readouterr().out
     assert "freshly initialised" in OnnxLandmarkDetector(fresh).metadata["cml.weights_source"]
-    with pytest.raises(SystemExit):
-        export_main(["--checkpoint", str(tmp_path / "missing.pt"), "--out", str(fresh)])
+    capsys.readouterr()
+    assert export_main(["--checkpoint", str(tmp_path / "missing.pt"), "--out", str(fresh)]) == 2
+    assert capsys.readouterr().err == f"cml-export: error: {tmp_path / 'missing.pt'}: checkpoint file not found\n"
 
 
 @pytest.mark.slow

@@ -9,7 +9,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -23,12 +23,17 @@ from cml.data.dataset import LandmarkDataset, collate_skip, item_image, record_s
 from cml.data.errors import ProblemReport
 from cml.data.schema import Annotation
 from cml.data.tables import CATEGORY_NAMES, FLIP_INDICES, IMAGE_MEAN, IMAGE_STD, NO_CATEGORY
+from cml.errors import UserError
 from cml.models.network import MODEL_CONFIGS, LandmarkCategoryNet
-from cml.train.builders import make_dataset, read_all, resolve_device, select_split
+from cml.train.builders import dataset_label, make_dataset, read_all, resolve_device, select_split
+from cml.train.config_checks import check_eval_config
 from cml.train.export import load_checkpoint_model
 from cml.train.figures import overlay_gallery, plot_confusion_matrix
 from cml.train.metrics_file import build_metrics, write_metrics_json
 from cml.train.result_tables import accuracy_table_markdown, ne_table_markdown
+
+if TYPE_CHECKING:
+    from cml.robot.perception import OnnxLandmarkDetector
 
 Forward = Callable[[torch.Tensor], dict[str, np.ndarray]]
 
@@ -69,10 +74,12 @@ def onnx_forward(path: str | Path) -> Forward:
     """A forward function over an exported ONNX model, through onnxruntime."""
     from cml.robot.perception import OnnxLandmarkDetector
 
-    det = OnnxLandmarkDetector(path)
+    return _detector_forward(OnnxLandmarkDetector(path))
 
+
+def _detector_forward(detector: OnnxLandmarkDetector) -> Forward:
     def run(images: torch.Tensor) -> dict[str, np.ndarray]:
-        return det.run(images.numpy())
+        return detector.run(images.numpy())
 
     return run
 
@@ -98,7 +105,7 @@ def predict(
         parts["cat"].append(batch["category"].numpy())
         parts["idx"].append(np.asarray(batch["index"]))
     if not parts["lm"]:
-        raise RuntimeError("predict: no sample could be evaluated (every sample was skipped or the set is empty)")
+        raise UserError("no sample could be evaluated (every sample was skipped or the set is empty)")
     cat = {k: np.concatenate(v) for k, v in parts.items()}
     return Predictions(
         landmarks=cat["lm"], true=cat["true"], visible=cat["vis"], confidence=cat["conf"], uncertainty=cat["unc"],
@@ -181,44 +188,96 @@ def load_model(path: str | Path, device: torch.device) -> tuple[LandmarkCategory
 
 
 def evaluate(cfg: DictConfig) -> dict[str, Any]:
-    """Evaluate ``cfg.checkpoint`` or ``cfg.onnx`` on ``cfg.data`` and write the artefacts under ``cfg.out_dir``."""
-    if bool(cfg.checkpoint) == bool(cfg.onnx):
-        raise ValueError("cml-eval: give exactly one of checkpoint=PATH or onnx=PATH")
-    device = resolve_device(cfg.device)
-    forward: Forward
-    if cfg.checkpoint:
-        model, kwargs = load_model(cfg.checkpoint, device)
-        input_size = int(kwargs.get("input_size") or MODEL_CONFIGS[kwargs["name"]]["input_size"])
-        forward = torch_forward(model, device)
-        source = Path(cfg.checkpoint)
-    else:
-        from cml.robot.perception import OnnxLandmarkDetector
+    """Evaluate ``cfg.checkpoint`` or ``cfg.onnx`` on ``cfg.data`` and write the artefacts under the output folder.
 
-        input_size = OnnxLandmarkDetector(cfg.onnx).input_size
-        forward = onnx_forward(cfg.onnx)
-        source = Path(cfg.onnx)
+    The folder is ``cfg.out_dir``, by default ``outputs/eval/<dataset>[-<split>]/<model>`` (:func:`default_out_dir`).
+
+    Raises:
+        UserError: for a bad config value or file, a split with no usable sample, or (after the artefacts are
+            written) when more than ``cfg.max_skipped`` of the split could not be evaluated.
+    """
+    check_eval_config(cfg)
+    device = resolve_device(cfg.device)
+    forward, input_size, source = _load_forward(cfg, device)
     cfg = OmegaConf.merge(cfg, {"model": {"input_size": input_size}})  # type: ignore[assignment]
     report = ProblemReport()
     anns = select_split(read_all(cfg.data, report), cfg.split)
     if not anns:
-        raise ValueError(f"cml-eval: no samples in split {cfg.split!r} of {cfg.data.root}")
+        raise UserError(_no_samples(cfg, report))
     ds = make_dataset(cfg, anns, train=False)
-    pred = predict(forward, make_loader(ds, int(cfg.batch_size)), ds.codec, report)
+    try:
+        pred = predict(forward, make_loader(ds, int(cfg.batch_size)), ds.codec, report)
+    except UserError as err:
+        raise UserError(f"{_no_samples(cfg, report)} ({err})") from err
     target_sets: list[tuple[int, ...]] | None = None
     if cfg.data.get("cross_dataset"):
         target_sets = [_target_set(ds.annotations[int(i)]) for i in pred.index]
-    name = cfg.name or source.stem
-    dataset_name = str(cfg.get("dataset_name") or Path(str(cfg.data.root)).name)
+    out_dir = Path(cfg.out_dir) if cfg.out_dir else default_out_dir(cfg, source)
     metrics = write_artifacts(
-        Path(cfg.out_dir), dataset_name, pred, ds,
-        swap_if_better=bool(cfg.data.get("swap_if_better", False)), target_sets=target_sets, model_name=name,
-        split=cfg.split, gallery_size=int(cfg.gallery_size), extra={"data_report": report.as_dict(), "source":
-        str(source)},
+        out_dir, dataset_label(cfg), pred, ds,
+        swap_if_better=bool(cfg.data.get("swap_if_better", False)), target_sets=target_sets,
+        model_name=cfg.name or source.stem, split=cfg.split, gallery_size=int(cfg.gallery_size),
+        extra={"data_report": report.as_dict(), "source": str(source), "samples_in_split": len(anns)},
     )  # fmt: skip
-    print((Path(cfg.out_dir) / "ne_table.md").read_text())
+    print((out_dir / "ne_table.md").read_text())
+    evaluated = len(pred.index)
+    print(f"evaluated {evaluated} of {len(anns)} samples; metrics.json, ne_table.md and gallery.png in {out_dir}")
     if report.problems:
         print(f"data report: {report.summary()}")
+    skipped = len(anns) - evaluated
+    if skipped > float(cfg.max_skipped) * len(anns):
+        raise UserError(
+            f"only {evaluated} of {len(anns)} samples in split {cfg.split!r} of {cfg.data.root} could be evaluated "
+            f"({skipped} skipped, more than max_skipped={cfg.max_skipped}); the results in {out_dir} cover only "
+            f"those. First problems:\n{report.summary(max_lines=5)}"
+        )
     return metrics
+
+
+def _load_forward(cfg: DictConfig, device: torch.device) -> tuple[Forward, int, Path]:
+    """The forward function of ``cfg.checkpoint`` or ``cfg.onnx``, its input size, and the file it came from."""
+    if cfg.checkpoint:
+        model, kwargs = load_model(cfg.checkpoint, device)
+        input_size = int(kwargs.get("input_size") or MODEL_CONFIGS[kwargs["name"]]["input_size"])
+        return torch_forward(model, device), input_size, Path(cfg.checkpoint)
+    from cml.robot.perception import OnnxLandmarkDetector
+
+    try:
+        detector = OnnxLandmarkDetector(cfg.onnx)
+    except ValueError as err:
+        raise UserError(str(err)) from err
+    except Exception as err:  # onnxruntime's own errors (protobuf parsing, ...) have no common base class
+        detail = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise UserError(f"{cfg.onnx}: not a readable ONNX model ({detail[:200]})") from err
+    return _detector_forward(detector), detector.input_size, Path(cfg.onnx)
+
+
+def _no_samples(cfg: DictConfig, report: ProblemReport) -> str:
+    where = f"split {cfg.split!r} of {cfg.data.root}" if cfg.split is not None else str(cfg.data.root)
+    if not report.errors:
+        return f"no samples in {where}"
+    return f"no usable samples in {where}: {report.summary(max_lines=5)}"
+
+
+def default_out_dir(cfg: DictConfig, source: Path) -> Path:
+    """``outputs/eval/<dataset>[-<split>]/<model>``: one folder per evaluated set and model.
+
+    ``<model>`` is ``cfg.name``, else the file's stem after its run folder (``runs/R/checkpoints/best.pt`` ->
+    ``R-best``, ``outputs/demo/model.onnx`` -> ``demo-model``).
+    """
+    data = dataset_label(cfg) + (f"-{cfg.split}" if cfg.split is not None else "")
+    return Path("outputs") / "eval" / _safe(data) / _safe(str(cfg.name) if cfg.name else _model_label(source))
+
+
+def _model_label(source: Path) -> str:
+    folder = source.resolve().parent
+    if folder.name == "checkpoints":
+        folder = folder.parent
+    return f"{folder.name}-{source.stem}" if folder.name else source.stem
+
+
+def _safe(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_.&" else "_" for c in name).strip("._") or "unnamed"
 
 
 def _target_set(ann: Annotation) -> tuple[int, ...]:

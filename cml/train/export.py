@@ -18,6 +18,7 @@ The contract lives in the model's ``metadata_props`` (all values strings, lists 
 from __future__ import annotations
 
 import json
+import os
 import tempfile
 import warnings
 from collections.abc import Mapping, Sequence
@@ -29,8 +30,10 @@ import torch
 from torch import Tensor, nn
 
 from cml.data.tables import CATEGORY_NAMES, LANDMARK_NAMES, NUM_CATEGORIES
+from cml.errors import UserError
 from cml.models.network import IMAGENET_MEAN, IMAGENET_STD, LandmarkCategoryNet, build_model
 from cml.models.orconv import to_plain_modules
+from cml.train.checkpoint import read_checkpoint_file
 
 CONTRACT_VERSION: Final[str] = "1"
 INPUT_NAME: Final[str] = "image"
@@ -110,6 +113,7 @@ def export_onnx(
 
     Raises:
         ValueError: for an input size that is not a positive multiple of 32, or a non-string metadata value.
+        UserError: when ``path`` is a folder or cannot be written (the message names it).
     """
     if input_size < 32 or input_size % 32:
         raise ValueError(f"export_onnx: input_size must be a positive multiple of 32, got {input_size}")
@@ -117,8 +121,7 @@ def export_onnx(
     for key, value in extra.items():
         if not isinstance(key, str) or not isinstance(value, str):
             raise ValueError(f"export_onnx: metadata must map str to str, got {key!r}: {type(value).__name__}")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    path = _writable_output(Path(path))
     names = output_names(model)
     plain = to_plain_modules(model).cpu().float()
     wrapper = _TupleOutputs(plain, names).eval()
@@ -152,13 +155,29 @@ def export_onnx(
     data_path = path.parent / data_name
     if data_path.exists():
         data_path.unlink()  # onnx appends to an existing external-data file
-    if external_data:
-        onnx.save_model(
-            proto, str(path), save_as_external_data=True, all_tensors_to_one_file=True, location=data_name
-        )
-    else:
-        onnx.save_model(proto, str(path))
+    try:
+        if external_data:
+            onnx.save_model(
+                proto, str(path), save_as_external_data=True, all_tensors_to_one_file=True, location=data_name
+            )
+        else:
+            onnx.save_model(proto, str(path))
+    except OSError as err:
+        raise UserError(f"{path}: cannot write the ONNX model ({err.strerror or err})") from err
     onnx.checker.check_model(str(path), full_check=True)
+    return path
+
+
+def _writable_output(path: Path) -> Path:
+    """``path`` with its folder created, or a UserError saying why an ONNX file cannot be written there."""
+    if path.is_dir():
+        raise UserError(f"{path} is a folder; give the ONNX file to write, e.g. {path / 'model.onnx'}")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise UserError(f"{path}: cannot create its folder {path.parent} ({err.strerror or err})") from err
+    if not os.access(path.parent, os.W_OK):
+        raise UserError(f"{path}: the folder {path.parent} is not writable")
     return path
 
 
@@ -170,18 +189,17 @@ def load_checkpoint_model(path: str | Path) -> tuple[LandmarkCategoryNet, dict[s
     keys starting with ``_`` are ignored).
 
     Raises:
-        ValueError: naming the file when a key is missing or the weights do not fit the configuration.
+        UserError: naming the file when it cannot be read (missing, empty, truncated, an ONNX file), a key is
+            missing or the weights do not fit the configuration.
     """
     path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"{path}: checkpoint file not found")
-    ckpt = torch.load(str(path), map_location="cpu", weights_only=True)
+    ckpt = read_checkpoint_file(path)
     if not isinstance(ckpt, dict) or "model" not in ckpt or "config" not in ckpt:
-        raise ValueError(f"{path}: a checkpoint must be a dict with 'model' (state dict) and 'config'")
+        raise UserError(f"{path}: a checkpoint must be a dict with 'model' (state dict) and 'config'")
     config = ckpt["config"]
     model_cfg = config.get("model") if isinstance(config, dict) else None
     if not isinstance(model_cfg, dict):
-        raise ValueError(f"{path}: checkpoint['config']['model'] (the build_model arguments) is missing")
+        raise UserError(f"{path}: checkpoint['config']['model'] (the build_model arguments) is missing")
     kwargs = {k: v for k, v in model_cfg.items() if not str(k).startswith("_")}
     model = build_model(**kwargs)
     state = {}
@@ -193,13 +211,13 @@ def load_checkpoint_model(path: str | Path) -> tuple[LandmarkCategoryNet, dict[s
     try:
         model.load_state_dict(state)
     except RuntimeError as err:
-        raise ValueError(f"{path}: weights do not match the model configuration {kwargs}: {err}") from err
+        raise UserError(f"{path}: weights do not match the model configuration {kwargs}: {err}") from err
     return model.eval(), kwargs
 
 
 def heatmap_sigma_of(path: str | Path) -> float | None:
     """The Gaussian sigma (heatmap pixels) a checkpoint was trained with (``config.data.sigma``), if recorded."""
-    ckpt = torch.load(str(path), map_location="cpu", weights_only=True)
+    ckpt = read_checkpoint_file(path)
     data = (ckpt.get("config") or {}).get("data") if isinstance(ckpt, dict) else None
     sigma = data.get("sigma") if isinstance(data, dict) else None
     return float(sigma) if sigma is not None else None

@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 
 from cml.data.tables import NUM_LANDMARKS
+from cml.errors import MissingPathError, UserError
 from cml.metrics import CrossTopkResult, NEResult
 
 __all__ = [
@@ -258,15 +259,24 @@ def read_metrics_json(path: str | Path) -> dict[str, Any]:
     """Read and check a ``metrics.json`` (``null`` stays ``None``).
 
     Raises:
-        FileNotFoundError: when ``path`` does not exist; ValueError: naming the file, for invalid JSON or a
-        schema violation.
+        MissingPathError: when ``path`` does not exist (a ``FileNotFoundError``, with what writes the file);
+        UserError: naming the file, for invalid JSON or a schema violation (a ``ValueError``).
     """
     source = Path(path)
     if not source.is_file():
-        raise FileNotFoundError(f"{source}: no metrics file")
+        raise MissingPathError(
+            f"{source}: no metrics file. cml-train writes one beside checkpoints/ (the validation of best.pt); "
+            f"for an older run evaluate its checkpoint into the folder: cml-eval checkpoint={source.parent}"
+            f"/checkpoints/best.pt data=<its data> out_dir={source.parent}"
+        )
     try:
         data = json.loads(source.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as err:
-        raise ValueError(f"{source}: not valid JSON ({err})") from err
-    validate_metrics(data, str(source))
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise UserError(f"{source}: not valid JSON ({err})") from err
+    try:
+        validate_metrics(data, str(source))
+    except UserError:
+        raise
+    except ValueError as err:
+        raise UserError(str(err)) from err
     return data

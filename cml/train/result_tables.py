@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from cml.data.tables import LANDMARK_SHORT, NUM_LANDMARKS
+from cml.errors import UserError
 from cml.markdown import MISSING, format_number, markdown_table
 from cml.metrics import NEResult, mean_over_landmarks
 from cml.train.metrics_file import METRICS_FILE, read_metrics_json
@@ -125,7 +126,7 @@ def compare_runs(run_dirs: Sequence[str | Path], *, names: Sequence[str] | None 
         raise ValueError("compare_runs: no run given")
     paths = [Path(d) / METRICS_FILE if Path(d).is_dir() else Path(d) for d in run_dirs]
     if names is not None and len(names) != len(paths):
-        raise ValueError(f"compare_runs: {len(names)} names for {len(paths)} runs")
+        raise UserError(f"compare_runs: {len(names)} names for {len(paths)} runs")
     runs = [read_metrics_json(p) for p in paths]
     labels = list(names) if names is not None else [p.parent.name or str(p.parent) for p in paths]
     datasets = [r["dataset"] for r in runs]
