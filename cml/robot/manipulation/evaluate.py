@@ -122,17 +122,25 @@ OURS = {"ordering": "gain", "stretch": "directed", "robust_alignment": True, "sk
 
 
 def default_runs(network: bool, classification_error: float = 0.2) -> list[RunSpec]:
-    """The rows: oracle perception with the paper's method and with ours, ours with classification errors, and the
-    same two methods with the network when there is one."""
+    """The rows. Oracle perception with the paper's method and with ours on the simulator's named states (flaps
+    tucked under), the same two on the folded states with the flap laid over, ours with classification errors
+    (flap over, and crumbled), and, with a network, its two rows (flap over, and crumbled)."""
+    folded_over = (*FOLDED_STATES,)
+    over_and_crumbled = (*FOLDED_STATES, "crumbled")
     runs = [
-        RunSpec("oracle, paper ordering", "oracle", dict(PAPER)),
+        RunSpec("oracle, paper", "oracle", dict(PAPER)),
         RunSpec("oracle, ours", "oracle", dict(OURS)),
-        RunSpec(f"oracle, ours, classification ({classification_error:.0%} errors)", "oracle", dict(OURS),
-                {"category_error": classification_error}, classification=True),
+        RunSpec("oracle, paper, flap over", "oracle", dict(PAPER), flap="over", states=folded_over),
+        RunSpec("oracle, ours, flap over", "oracle", dict(OURS), flap="over", states=folded_over),
+        RunSpec(f"oracle, ours, flap over, classification ({classification_error:.0%} errors)", "oracle",
+                dict(OURS), {"category_error": classification_error}, classification=True, flap="over",
+                states=over_and_crumbled),
     ]  # fmt: skip
     if network:
-        runs += [RunSpec("network, paper ordering", "network", dict(PAPER), classification=True),
-                 RunSpec("network, ours", "network", dict(OURS), classification=True)]  # fmt: skip
+        runs += [RunSpec("network, paper, flap over", "network", dict(PAPER), classification=True, flap="over",
+                         states=over_and_crumbled),
+                 RunSpec("network, ours, flap over", "network", dict(OURS), classification=True, flap="over",
+                         states=over_and_crumbled)]  # fmt: skip
     return runs
 
 
