@@ -2,22 +2,25 @@
 
 For 224 x 224 and 640 x 480 images with 8 landmarks, prints the median time per image of
 
-(a) ours: :func:`cml.data.transforms.sample_elastic_field`, its remap maps, ``cv2.remap``, and the Newton
-    landmark inversion (also through ``A.Compose``, which adds albumentations' bookkeeping);
+(a) ours: :func:`cml.data.transforms.sample_elastic_field`, its remap maps, ``cv2.remap``, the Newton landmark
+    inversion and the fold check that drops a landmark a fold shows twice or mirrored (also through ``A.Compose``,
+    which adds albumentations' bookkeeping), with the published parameters (nS = 3, alpha applied twice);
 (b) albumentations 2.0.8 ``ElasticTransform`` with keypoints, parameters matched as far as its API allows: the same
     ``alpha`` and ``sigma`` with ``noise_distribution="uniform"``, i.e. the paper's recipe with an impulse at every
     pixel (it has no nS), and its default ``keypoint_remapping_method="mask"`` (its "direct" method runs a Python
     loop over every pixel and takes seconds per image);
-(c) the paper's method written out here: nS impulses, a full-image ``cv2.GaussianBlur`` of both impulse images,
+(c) the paper's method written out here: nS impulses, a full-image ``cv2.GaussianBlur`` of both impulse images
+    multiplied by alpha,
     ``cv2.remap``, and the hash-table landmark lookup (dict from rounded integer source coordinate to landmark id,
     looked up for every output pixel's rounded map value; a landmark no pixel maps to is lost). The per-pixel loop
     is vectorised (``np.isin`` finds the pixels whose key is in the dict, then the loop runs over those in raster
     order, last match wins), which gives the same result as looping over all pixels, only faster;
 (d) the floor: one ``cv2.remap`` of the image with ready maps.
 
-Beside each time: the landmark error against the true inverse of that method's own field (median and max px over
-the kept landmarks) and the share of landmarks lost. Timings interleave the methods in every round so that load
-on the machine hits all of them alike; ratios are against (d) measured in the same rounds.
+Beside each time: the landmark error, i.e. how far the source of the returned position lies from the landmark on
+that method's own field (median and max px over the kept landmarks), and the share of landmarks lost (dropped as
+folded by ours; never matched by the paper's hash lookup or albumentations' mask). Timings interleave the methods in
+every round so that load on the machine hits all of them alike; ratios are against (d) measured in the same rounds.
 
 Run: ``.venv/bin/python benchmarks/bench_elastic.py`` (``make bench``).
 """
@@ -33,21 +36,16 @@ import numpy as np
 
 from cml.data.transforms import ElasticWarp, sample_bilinear, sample_elastic_field
 
-ALPHA, SIGMA, N_SAMPLES = 100.0, 10.0, 1000
+# The published recipe: nS = 3 impulses of alpha * U(-1, 1), blurred, multiplied by alpha again (peak alpha^2 / (2 pi
+# sigma^2) = 15.9 px at the paper's best alpha = 100, sigma = 10).
+ALPHA, SIGMA, N_SAMPLES = 100.0, 10.0, 3
+AMPLITUDE = ALPHA**2
 N_LANDMARKS = 8
 SIZES = ((224, 224), (480, 640))  # (h, w)
 ROUNDS = {(224, 224): 600, (480, 640): 200}
 ERROR_ROUNDS = 60
 
 Result = tuple[np.ndarray, np.ndarray, np.ndarray]  # (warped image, landmarks (K, 2), kept (K,) bool)
-
-
-def true_inverse_of_maps(maps: np.ndarray, lms: np.ndarray) -> np.ndarray:
-    """Solve map(p) = L by fixed-point iteration on the bilinearly sampled maps (contracts: |J| << 1 here)."""
-    p = lms.astype(np.float64).copy()
-    for _ in range(100):
-        p = p - (sample_bilinear(maps, p) - lms)
-    return p
 
 
 def closed_form(centres: np.ndarray, amplitudes: np.ndarray, pts: np.ndarray) -> np.ndarray:
@@ -61,11 +59,12 @@ def closed_form(centres: np.ndarray, amplitudes: np.ndarray, pts: np.ndarray) ->
 
 
 def ours(image: np.ndarray, lms: np.ndarray, rng: np.random.Generator, last: dict[str, object]) -> Result:
-    field = sample_elastic_field(image.shape[:2], N_SAMPLES, ALPHA, SIGMA, rng)
+    field = sample_elastic_field(image.shape[:2], N_SAMPLES, AMPLITUDE, SIGMA, rng)
     warped = cv2.remap(image, field.remap_maps(), None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT_101)
     moved, _ = field.invert(lms)
+    kept = field.single_preimage(lms, moved)  # a landmark a fold shows twice or mirrored is dropped, not misplaced
     last["field"] = field
-    return warped, moved, np.ones(len(lms), bool)
+    return warped, moved, kept
 
 
 def make_ours_compose(seed: int) -> Callable[[np.ndarray, np.ndarray, np.random.Generator, dict[str, object]], Result]:
@@ -78,7 +77,8 @@ def make_ours_compose(seed: int) -> Callable[[np.ndarray, np.ndarray, np.random.
     def run(image: np.ndarray, lms: np.ndarray, rng: np.random.Generator, last: dict[str, object]) -> Result:
         out = aug(image=image, keypoints=lms)
         last["field"] = aug.transforms[0].params["field"]
-        return out["image"], np.asarray(out["keypoints"], np.float64), np.ones(len(lms), bool)
+        moved = np.asarray(out["keypoints"], np.float64)
+        return out["image"], moved, np.isfinite(moved).all(axis=1)
 
     return run
 
@@ -110,8 +110,8 @@ def paper(image: np.ndarray, lms: np.ndarray, rng: np.random.Generator, last: di
     impulses = np.zeros((2, h, w), np.float32)
     xs, ys = rng.integers(0, w, N_SAMPLES), rng.integers(0, h, N_SAMPLES)
     impulses[:, ys, xs] = rng.uniform(-ALPHA, ALPHA, (2, N_SAMPLES))
-    dx = cv2.GaussianBlur(impulses[0], (0, 0), SIGMA)
-    dy = cv2.GaussianBlur(impulses[1], (0, 0), SIGMA)
+    dx = ALPHA * cv2.GaussianBlur(impulses[0], (0, 0), SIGMA)  # the published code multiplies by alpha again
+    dy = ALPHA * cv2.GaussianBlur(impulses[1], (0, 0), SIGMA)
     grid_x, grid_y = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
     map_x, map_y = grid_x + dx, grid_y + dy
     warped = cv2.remap(image, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT_101)
@@ -132,7 +132,7 @@ def paper(image: np.ndarray, lms: np.ndarray, rng: np.random.Generator, last: di
 def make_floor(
     shape: tuple[int, int],
 ) -> Callable[[np.ndarray, np.ndarray, np.random.Generator, dict[str, object]], Result]:
-    field = sample_elastic_field(shape, N_SAMPLES, ALPHA, SIGMA, np.random.default_rng(0))
+    field = sample_elastic_field(shape, N_SAMPLES, AMPLITUDE, SIGMA, np.random.default_rng(0))
     ready = np.ascontiguousarray(field.remap_maps())
 
     def run(image: np.ndarray, lms: np.ndarray, rng: np.random.Generator, last: dict[str, object]) -> Result:
@@ -148,23 +148,23 @@ def make_floor(
 def landmark_errors(
     name: str, lms: np.ndarray, moved: np.ndarray, kept: np.ndarray, last: dict[str, object]
 ) -> np.ndarray:
-    """Distance (px) of each kept landmark from the true inverse of the method's own field."""
+    """Per kept landmark, how far (px) the source of its returned position lies from where it started: the
+    residual ``|p + d(p) - L|`` on the method's own field (float64 closed form, or its remap maps)."""
+    p = moved[kept]
     if "field" in last:
         field = last["field"]
-        truth = lms.astype(np.float64).copy()
-        for _ in range(100):  # fixed point p = L - d(p) on the float64 closed form
-            truth = lms - closed_form(field.centres, field.amplitudes, truth)  # type: ignore[attr-defined]
+        source = p + closed_form(field.centres, field.amplitudes, p)  # type: ignore[attr-defined]
     elif "maps" in last:
-        truth = true_inverse_of_maps(last["maps"], lms)  # type: ignore[arg-type]
+        source = sample_bilinear(last["maps"], p)  # type: ignore[arg-type]
     else:
         return np.zeros(0)
-    return np.linalg.norm(moved[kept] - truth[kept], axis=1)
+    return np.linalg.norm(source - lms[kept], axis=1)
 
 
 def main() -> None:
     print(
-        f"alpha={ALPHA}, sigma={SIGMA}, nS={N_SAMPLES} (ours, paper), {N_LANDMARKS} landmarks, cv2 threads "
-        f"{cv2.getNumThreads()}\n"
+        f"alpha={ALPHA} (applied twice), sigma={SIGMA}, nS={N_SAMPLES} (ours, paper), {N_LANDMARKS} landmarks, "
+        f"cv2 threads {cv2.getNumThreads()}\n"
     )
     print("| image (w x h) | method | median ms / image | x floor | landmark err median px | max px | lost % |")
     print("|---|---|---:|---:|---:|---:|---:|")

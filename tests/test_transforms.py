@@ -22,6 +22,10 @@ from cml.data.transforms import (
 )
 
 SIZE = 224
+#: The generalised form (many weak impulses, alpha applied once): what the tests below of exactness under strong,
+#: dense fields use. The published recipe (3 impulses, alpha applied twice) has tests of its own.
+MANY = MappingProxyType({"n_samples": 1000, "alpha_scaling": "once"})
+PUBLISHED = MappingProxyType({"n_samples": 3, "alpha": 100.0, "sigma": 10.0, "alpha_scaling": "published"})
 
 
 def closed_form(field: GaussianImpulseField, pts: np.ndarray) -> np.ndarray:
@@ -117,7 +121,7 @@ def test_thousand_warps_track_every_landmark_to_the_true_inverse() -> None:
     worst_closed = worst_maps = 0.0
     checked = 0
     for i, alpha in enumerate(np.resize([100.0, 250.0, 400.0], 1000)):
-        aug = build_augment(None, {"p": 1.0, "alpha": float(alpha)}, seed=i)
+        aug = build_augment(None, {**MANY, "p": 1.0, "alpha": float(alpha)}, seed=i)
         lms = rng.uniform(-10, SIZE + 10, (8, 2)).astype(np.float32)  # some start outside the image
         out = aug(image=image, keypoints=lms, bboxes=[])
         got = np.asarray(out["keypoints"], np.float64)
@@ -146,7 +150,7 @@ def test_warped_coordinate_image_reads_back_each_landmark() -> None:
     image = np.stack([xx, yy, np.zeros_like(xx)], -1)
     rng = np.random.default_rng(3)
     for seed in range(30):
-        aug = build_augment(None, {"p": 1.0, "alpha": 800.0}, seed=seed)
+        aug = build_augment(None, {**MANY, "p": 1.0, "alpha": 800.0}, seed=seed)
         lms = rng.uniform(5, SIZE - 6, (8, 2)).astype(np.float32)
         out = aug(image=image, keypoints=lms, bboxes=[])
         got = np.asarray(out["keypoints"], np.float64)
@@ -161,7 +165,7 @@ def test_warped_dot_lies_under_its_landmark() -> None:
     image = blob_image((SIZE, SIZE), lms, radius=1.2)
     naive_misses = 0
     for seed in range(10):
-        aug = build_augment(None, {"p": 1.0, "alpha": 400.0}, seed=seed)
+        aug = build_augment(None, {**MANY, "p": 1.0, "alpha": 400.0}, seed=seed)
         out = aug(image=image, keypoints=lms.astype(np.float32), bboxes=[])
         got = np.asarray(out["keypoints"], np.float64)
         field = aug.transforms[0].params["field"]
@@ -175,7 +179,7 @@ def test_warped_dot_lies_under_its_landmark() -> None:
 
 def test_elastic_bbox_encloses_the_moved_outline() -> None:
     box = [40.0, 50.0, 180.0, 200.0]
-    aug = build_augment(None, {"p": 1.0, "alpha": 800.0}, seed=3)
+    aug = build_augment(None, {**MANY, "p": 1.0, "alpha": 800.0}, seed=3)
     out = aug(image=np.zeros((SIZE, SIZE, 3), np.uint8), keypoints=np.zeros((0, 2), np.float32), bboxes=[box])
     field = aug.transforms[0].params["field"]
     corners = np.array([[40.0, 50.0], [180.0, 50.0], [180.0, 200.0], [40.0, 200.0]])
@@ -202,6 +206,109 @@ def test_fold_is_solved_or_reported() -> None:
     for (tx, _), (gx, _) in zip(targets, got, strict=True):
         crossings = grid[np.flatnonzero(np.diff(np.sign(forward - tx)) != 0)]
         assert abs(gx - tx) <= np.abs(crossings - tx).min() + 0.01
+
+
+def solution_regions(field: GaussianImpulseField, target: np.ndarray, size: int) -> int:
+    """Brute force: the number of separate places inside the image whose source is ``target``: connected regions
+    of a 0.5 px grid where ``|p + d(p) - target| < 1.5`` px whose misfit, searched again on a 0.02 px grid around
+    their best node, falls below 0.05 px (a near miss is no solution)."""
+    xs = np.arange(0.0, size - 1 + 1e-9, 0.5)
+    grid = np.stack(np.meshgrid(xs, xs), -1).reshape(-1, 2)
+    misfit = np.linalg.norm(grid + closed_form(field, grid) - target, axis=1)
+    n, labels = cv2.connectedComponents((misfit < 1.5).astype(np.uint8).reshape(len(xs), len(xs)), connectivity=8)
+    fine = np.stack(np.meshgrid(np.arange(-1.0, 1.0, 0.02), np.arange(-1.0, 1.0, 0.02)), -1).reshape(-1, 2)
+    found = 0
+    for c in range(1, n):
+        best = grid[np.argmin(np.where(labels.ravel() == c, misfit, np.inf))]
+        around = best + fine
+        found += int(np.linalg.norm(around + closed_form(field, around) - target, axis=1).min() < 0.05)
+    return found
+
+
+def test_published_recipe_is_the_blur_of_the_impulses_times_alpha() -> None:
+    """The default is the published code: impulses alpha * U(-1, 1), normalised Gaussian blur, times alpha again;
+    the peak shift of one impulse is alpha^2 / (2 pi sigma^2) (15.9 px for alpha 100, sigma 10)."""
+    warp = ElasticWarp()
+    assert (warp.n_samples, warp.alpha, warp.sigma, warp.p, warp.alpha_scaling) == (3, 100.0, 10.0, 0.6, "published")
+    assert warp.peak_shift_px((SIZE, SIZE)) == pytest.approx(100.0**2 / (2 * math.pi * 100.0))
+    aug = build_augment(None, {**PUBLISHED, "p": 1.0}, seed=5)
+    image = np.zeros((SIZE, SIZE, 3), np.uint8)
+    aug(image=image, keypoints=np.zeros((0, 2), np.float32), bboxes=[])
+    field = aug.transforms[0].params["field"]
+    impulses = np.zeros((2, SIZE, SIZE), np.float64)
+    for (cx, cy), a in zip(field.centres, field.amplitudes / 100.0, strict=True):  # alpha * U(-1, 1) impulses
+        impulses[:, cy, cx] += a
+    assert np.abs(field.amplitudes / 100.0).max() <= 100.0
+    blurred = np.stack([100.0 * cv2.GaussianBlur(impulses[c], (0, 0), 10.0, borderType=cv2.BORDER_CONSTANT)
+                        for c in range(2)], -1)  # fmt: skip
+    inner = (slice(40, SIZE - 40), slice(40, SIZE - 40))  # away from the kernel's truncation at the border
+    grid = np.stack(np.meshgrid(np.arange(SIZE), np.arange(SIZE)), -1).astype(np.float64)
+    np.testing.assert_allclose(closed_form(field, grid[inner].reshape(-1, 2)), blurred[inner].reshape(-1, 2),
+                               atol=0.02)  # fmt: skip
+    assert np.abs(aug.transforms[0].params["maps"] - grid).max() > 3.0  # a warp a person can see
+
+
+def test_reference_size_scales_sigma_and_shift_with_the_image() -> None:
+    warp = ElasticWarp(**PUBLISHED, reference_size_px=224)
+    assert warp.field_parameters((224, 224)) == pytest.approx((1e4, 10.0))
+    amplitude, sigma = warp.field_parameters((128, 160))
+    assert sigma == pytest.approx(10.0 * 128 / 224)
+    assert warp.peak_shift_px((128, 160)) == pytest.approx(warp.peak_shift_px((224, 224)) * 128 / 224)
+    once = ElasticWarp(n_samples=3, alpha=100.0, sigma=10.0, alpha_scaling="once")
+    assert once.peak_shift_px((224, 224)) == pytest.approx(100.0 / (2 * math.pi * 100.0))
+    with pytest.raises(ValueError, match="alpha_scaling"):
+        ElasticWarp(alpha_scaling="twice")
+
+
+@pytest.mark.parametrize("size", [224, 128])
+def test_thousand_published_warps_are_exact_and_folded_landmarks_are_dropped(size: int) -> None:
+    """1,000 warps with the published parameters (scaled to the image side): every landmark that comes back is
+    within 0.1 px of the true inverse on the closed form and on the remap maps, and is the only place its pixel
+    shows (a dense search finds no second solution inside the image); a landmark a fold shows twice or mirrored
+    comes back as NaN and never elsewhere."""
+    image = np.zeros((size, size, 3), np.uint8)
+    rng = np.random.default_rng(size)
+    dropped = kept = checked_folds = 0
+    worst_closed = worst_maps = 0.0
+    for i in range(1000):
+        aug = build_augment(None, {**PUBLISHED, "p": 1.0, "reference_size_px": 224}, seed=i)
+        lms = rng.uniform(0, size - 1, (8, 2)).astype(np.float32)
+        out = aug(image=image, keypoints=lms, bboxes=[])
+        got = np.asarray(out["keypoints"], np.float64)
+        params = aug.transforms[0].params
+        field, maps = params["field"], params["maps"]
+        back = np.isfinite(got).all(axis=1)
+        dropped += int((~back).sum())
+        inside = back & (got >= 0).all(axis=1) & (got <= size - 1).all(axis=1)
+        kept += int(inside.sum())
+        if back.any():
+            worst_closed = max(worst_closed, float(np.abs(got[back] + closed_form(field, got[back]) - lms[back]).max()))
+        if inside.any():
+            worst_maps = max(worst_maps, float(np.abs(sample_bilinear(maps, got[inside]) - lms[inside]).max()))
+        if checked_folds < 60 and len(field.fold_nodes()[0]):  # brute force: no second copy in the image
+            checked_folds += 1
+            for k in np.flatnonzero(inside):
+                assert solution_regions(field, lms[k], size) == 1, (i, k)
+    assert worst_closed < 1e-3, worst_closed
+    assert worst_maps < 0.1, worst_maps
+    assert kept > 7000
+    assert dropped < 0.05 * 8000  # folds are local: few landmarks sit on one
+
+
+def test_landmark_on_a_fold_becomes_nan_and_the_others_stay_exact() -> None:
+    """One strong impulse folds the image around it: a landmark whose pixel shows three times there is dropped."""
+    field = GaussianImpulseField(np.array([[100, 100]]), np.array([[30000.0, 0.0]]), 10.0, (200, 200))
+    # x + d(x) along y = 100 rises to ~150 at x ~ 104, falls to ~126 at x ~ 122, then rises again: x = 135 is hit
+    # three times; the other two targets lie where the map is one-to-one.
+    targets = np.array([[135.0, 100.0], [30.0, 30.0], [170.0, 180.0]])
+    solved, converged = field.invert(targets)
+    assert converged.all()
+    single = field.single_preimage(targets, solved)
+    assert single.tolist() == [False, True, True]
+    # Brute force along y = 100: the folded target has three solutions inside the image.
+    grid = np.linspace(0.0, 199.0, 200001)
+    forward = grid + field.evaluate(np.stack([grid, np.full_like(grid, 100.0)], 1))[0][:, 0]
+    assert len(np.flatnonzero(np.diff(np.sign(forward - 135.0)) != 0)) == 3
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -275,7 +382,7 @@ def test_keypoints_leaving_the_image_are_kept_in_order() -> None:
         np.testing.assert_allclose(got, lms @ m[:, :2].T + m[:, 2], atol=1e-3)
     outside = ((got < 0) | (got > SIZE - 1)).any(axis=1)
     assert outside.any()  # some landmarks did leave, and were kept with their coordinates
-    both = build_augment({"limit_deg": 45.0, "p": 1.0, "expand": False}, {"p": 1.0, "alpha": 400.0}, seed=1)
+    both = build_augment({"limit_deg": 45.0, "p": 1.0, "expand": False}, {**MANY, "p": 1.0, "alpha": 400.0}, seed=1)
     out = both(image=image, keypoints=lms, bboxes=[])
     assert np.asarray(out["keypoints"]).shape == (5, 2)
     moved = np.asarray(out["keypoints"], np.float64)
@@ -288,7 +395,7 @@ def test_keypoints_leaving_the_image_are_kept_in_order() -> None:
 def test_same_seed_same_output_and_set_random_seed() -> None:
     lms = np.random.default_rng(0).uniform(20, 200, (8, 2)).astype(np.float32)
     image = (np.random.default_rng(1).random((SIZE, SIZE, 3)) * 255).astype(np.uint8)
-    cfg_rot, cfg_el = {"limit_deg": 180.0, "p": 0.9}, {"p": 1.0, "alpha": 400.0}
+    cfg_rot, cfg_el = {"limit_deg": 180.0, "p": 0.9}, {**MANY, "p": 1.0, "alpha": 400.0}
 
     def run(aug: object, n: int = 3) -> list[tuple[np.ndarray, np.ndarray]]:
         res = []
@@ -313,7 +420,8 @@ def test_masks_follow_the_image() -> None:
     mask = np.zeros((SIZE, SIZE), np.uint8)
     mask[50:150, 60:120] = 1
     image = np.repeat(mask[..., None] * 200, 3, axis=2)
-    for cfg in ({"rotation": {"p": 1.0}, "elastic": None}, {"rotation": None, "elastic": {"p": 1.0, "alpha": 800.0}}):
+    elastic = {**MANY, "p": 1.0, "alpha": 800.0}
+    for cfg in ({"rotation": {"p": 1.0}, "elastic": None}, {"rotation": None, "elastic": elastic}):
         aug = build_augment(cfg["rotation"], cfg["elastic"], seed=0)
         out = aug(image=image, mask=mask, keypoints=np.zeros((0, 2), np.float32), bboxes=[])
         assert out["mask"].shape == out["image"].shape[:2]

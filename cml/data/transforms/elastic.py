@@ -28,6 +28,18 @@ MAP_TOLERANCE_PX = 0.05
 #: Newton stops when ``|p + d(p) - L| < SOLVE_TOLERANCE_PX`` for every landmark.
 SOLVE_TOLERANCE_PX = 1e-4
 _MAX_NEWTON_ITERATIONS = 30
+#: Up to this many impulses the remap maps are built exactly per pixel, impulse by impulse (see ``remap_maps``).
+FEW_IMPULSES = 32
+
+
+@lru_cache(maxsize=8)
+def _identity_grid(h: int, w: int) -> np.ndarray:
+    """(h, w, 2) float32 read-only ``(x, y)`` of every pixel: the remap map of no warp."""
+    grid = np.empty((h, w, 2), np.float32)
+    grid[..., 0] = np.arange(w, dtype=np.float32)[None, :]
+    grid[..., 1] = np.arange(h, dtype=np.float32)[:, None]
+    grid.setflags(write=False)
+    return grid
 
 
 @lru_cache(maxsize=64)
@@ -79,6 +91,7 @@ class GaussianImpulseField:
             raise ValueError(f"GaussianImpulseField: {len(self.centres)} centres but {len(self.amplitudes)} amplitudes")
         self.sigma = _positive("sigma", sigma)
         self.shape = (int(shape[0]), int(shape[1]))
+        self._folds: tuple[np.ndarray, float] | None = None
 
     # -- evaluation ---------------------------------------------------------------------------------------------
     def evaluate(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -136,8 +149,15 @@ class GaussianImpulseField:
         ``Tx`` (w, nx) and ``Ty`` (h, ny) are cached 1-D Gaussian tables over the integer impulse positions: one
         ``(2 ny, N) @ (N, nx)`` matrix product. The absolute map at the nodes is then up-sampled bilinearly by
         ``cv2.resize``, which reproduces the identity part exactly, so the cost is far below a full-image blur.
+
+        With few impulses (at most :data:`FEW_IMPULSES`, e.g. the published nS = 3) and no ``step`` given, the map is
+        instead exact at every pixel: the identity grid plus each impulse's separable Gaussian added on its own
+        window of ``±8 sigma`` (beyond which an impulse moves pixels by less than ``1e-13`` of its peak shift), so
+        no bilinear error and no full-image product.
         """
         h, w = self.shape
+        if step is None and 0 < len(self.centres) <= FEW_IMPULSES:
+            return self._windowed_maps()
         s = self.grid_step() if step is None else int(step)
         if s < 1:
             raise ValueError(f"GaussianImpulseField.remap_maps: step must be >= 1, got {step}")
@@ -161,6 +181,22 @@ class GaussianImpulseField:
             return coarse
         fine = cv2.resize(coarse, (nx * s, ny * s), interpolation=cv2.INTER_LINEAR)
         return fine[off_y : off_y + h, off_x : off_x + w]
+
+    def _windowed_maps(self) -> np.ndarray:
+        h, w = self.shape
+        maps = _identity_grid(h, w).copy()
+        r = int(math.ceil(8.0 * self.sigma))
+        norm = 1.0 / (2.0 * math.pi * self.sigma**2)
+        for (cx, cy), (ax, ay) in zip(self.centres.tolist(), self.amplitudes.tolist(), strict=True):
+            x1, x2, y1, y2 = max(cx - r, 0), min(cx + r + 1, w), max(cy - r, 0), min(cy + r + 1, h)
+            if x1 >= x2 or y1 >= y2:
+                continue
+            gx = np.exp(-0.5 * ((np.arange(x1, x2) - cx) / self.sigma) ** 2).astype(np.float32)
+            gy = np.exp(-0.5 * ((np.arange(y1, y2) - cy) / self.sigma) ** 2).astype(np.float32)
+            bump = np.multiply.outer(gy * np.float32(norm), gx)
+            maps[y1:y2, x1:x2, 0] += np.float32(ax) * bump
+            maps[y1:y2, x1:x2, 1] += np.float32(ay) * bump
+        return maps
 
     # -- inversion ----------------------------------------------------------------------------------------------
     def invert(self, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -195,7 +231,7 @@ class GaussianImpulseField:
         local = self._near(lm, radius) if len(self.centres) > 3000 and (2 * radius) ** 2 < 0.25 * h * w else None
         full = self._all_impulses()
         if local is None:
-            p, res, det, ok = self._two_newton_steps(lm, full)
+            p, res, det, ok = self._quick_newton(lm, full)
             if not np.all(ok):
                 p[~ok], res[~ok], det[~ok] = self._newton(lm[~ok], lm[~ok].copy(), full)
         else:
@@ -223,6 +259,94 @@ class GaussianImpulseField:
                 stacklevel=3,
             )
         return p, converged
+
+    def jacobian_det(self, points: np.ndarray) -> np.ndarray:
+        """(K,) ``det(I + J)`` of the map ``p -> p + d(p)`` at ``points (K, 2)``; <= 0 means folded there."""
+        _, jac = self.evaluate(points)
+        return (1.0 + jac[:, 0, 0]) * (1.0 + jac[:, 1, 1]) - jac[:, 0, 1] * jac[:, 1, 0]
+
+    def fold_nodes(self) -> tuple[np.ndarray, float]:
+        """Where the map may fail to be one-to-one: ``(nodes (M, 2) px, largest |d| on the grid px)``.
+
+        The map ``f(p) = p + d(p)`` is one-to-one on any convex set where the symmetric part of ``I + J`` is
+        positive definite (then ``(q - p) . (f(q) - f(p)) > 0`` for ``q != p``). The smallest eigenvalue of that
+        symmetric part is evaluated on a grid of spacing ``sigma / 2`` over the image and every node below 0.1 is
+        returned (the margin covers what lies between nodes: the Jacobian varies on the scale sigma). A cheap bound
+        comes first: every entry of ``J`` is at most ``S_c e^{-1/2} / (2 pi sigma^3)`` (``S_c`` the summed
+        amplitudes of component c), and with a Frobenius norm below 1 nothing can fold. Cached per field.
+        """
+        if self._folds is not None:
+            return self._folds
+        nodes, d_max = np.zeros((0, 2)), 0.0
+        sx, sy = np.abs(self.amplitudes).sum(axis=0).tolist() if len(self.centres) else (0.0, 0.0)
+        entry = math.exp(-0.5) / (2.0 * math.pi * self.sigma**3)
+        if math.sqrt(2.0) * math.hypot(sx, sy) * entry >= 1.0:
+            h, w = self.shape
+            step = max(self.sigma / 2.0, 0.5)
+            xs, ys = np.arange(0.0, w, step), np.arange(0.0, h, step)
+            # Separable: G_i(x, y) = gx_i(x) gy_i(y) / (2 pi sigma^2); each field or Jacobian entry on the grid is
+            # one (ny, N) @ (N, nx) product of 1-D tables and their derivatives.
+            ux = xs[:, None] - self.centres[None, :, 0]
+            uy = ys[:, None] - self.centres[None, :, 1]
+            gx, gy = np.exp(-0.5 * (ux / self.sigma) ** 2), np.exp(-0.5 * (uy / self.sigma) ** 2)
+            dgx, dgy = -ux / self.sigma**2 * gx, -uy / self.sigma**2 * gy
+            amp = self.amplitudes / (2.0 * math.pi * self.sigma**2)
+            a = 1.0 + (gy * amp[:, 0]) @ dgx.T  # 1 + d d_x / dx
+            c = 1.0 + (dgy * amp[:, 1]) @ gx.T  # 1 + d d_y / dy
+            b = 0.5 * ((dgy * amp[:, 0]) @ gx.T + (gy * amp[:, 1]) @ dgx.T)  # symmetric part, off-diagonal
+            lam_min = 0.5 * (a + c) - np.hypot(0.5 * (a - c), b)
+            iy, ix = np.nonzero(lam_min < 0.1)
+            nodes = np.stack([xs[ix], ys[iy]], 1)
+            d_max = float(np.hypot((gy * amp[:, 0]) @ gx.T, (gy * amp[:, 1]) @ gx.T).max())
+        self._folds = (nodes, d_max)
+        return self._folds
+
+    def single_preimage(self, targets: np.ndarray, solved: np.ndarray) -> np.ndarray:
+        """(K,) bool: ``solved[k]`` (from :meth:`invert`) is the only solution of ``p + d(p) = targets[k]`` inside
+        the image and the map is not mirrored there, i.e. the landmark shows exactly once, the right way round.
+
+        False also where :meth:`invert` did not converge. Another solution ``q`` lies within ``|d(p)| + |d(q)|`` of
+        ``p``; if no :meth:`fold_nodes` node is that close, the map is one-to-one on that disc and ``p`` is unique.
+        Otherwise every solution is searched for (a grid over the reachable disc, then Newton).
+        """
+        lm = np.asarray(targets, np.float64).reshape(-1, 2)
+        p = np.asarray(solved, np.float64).reshape(-1, 2)
+        if len(lm) == 0 or len(self.centres) == 0:
+            return np.ones(len(lm), bool)
+        d, jac = self.evaluate(p)
+        det = (1.0 + jac[:, 0, 0]) * (1.0 + jac[:, 1, 1]) - jac[:, 0, 1] * jac[:, 1, 0]
+        ok = np.isfinite(p).all(axis=1) & (np.hypot(*(p + d - lm).T) < 10 * SOLVE_TOLERANCE_PX) & (det > 0)
+        nodes, d_max = self.fold_nodes()
+        if len(nodes) == 0:
+            return ok
+        h, w = self.shape
+        radius = np.hypot(d[:, 0], d[:, 1]) + d_max + self.sigma
+        for k in np.flatnonzero(ok):
+            if np.min(np.hypot(*(nodes - p[k]).T)) > radius[k]:
+                continue
+            others = self._all_solutions(lm[k])
+            inside = (others >= 0).all(axis=1) & (others[:, 0] <= w - 1) & (others[:, 1] <= h - 1)
+            far = np.linalg.norm(others - p[k], axis=1) > 0.5
+            ok[k] = not np.any(inside & far)
+        return ok
+
+    def _all_solutions(self, target: np.ndarray) -> np.ndarray:
+        """(M, 2) distinct converged solutions of ``p + d(p) = target`` (Newton from a grid's low-misfit points)."""
+        reach = min(float(np.abs(self.amplitudes).sum(axis=0).max()) / (2 * math.pi * self.sigma**2), 12 * self.sigma)
+        spacing = self.sigma / 4
+        ticks = np.arange(-reach - spacing, reach + 2 * spacing, spacing)
+        grid = np.stack(np.meshgrid(ticks, ticks), -1).reshape(-1, 2) + target
+        d, _ = self.evaluate(grid)
+        misfit = np.hypot(*(grid + d - target).T)
+        starts = grid[misfit < 2.0 * spacing]
+        if len(starts) == 0:
+            return np.zeros((0, 2))
+        cand, res, _ = self._newton(np.repeat(target[None], len(starts), 0), starts, self._all_impulses())
+        found: list[np.ndarray] = []
+        for q in cand[res < 10 * SOLVE_TOLERANCE_PX]:
+            if all(np.linalg.norm(q - f) > 0.5 for f in found):
+                found.append(q)
+        return np.array(found).reshape(-1, 2)
 
     def _search(self, target: np.ndarray, p: np.ndarray, res: float) -> tuple[np.ndarray, float]:
         """Last resort for one target (folded, non-invertible field): Newton from the 16 best-separated low-residual
@@ -252,25 +376,30 @@ class GaussianImpulseField:
         best = int(np.argmin(cand_res))
         return (cand[best], float(cand_res[best])) if cand_res[best] < res else (p, res)
 
-    def _two_newton_steps(
-        self, lm: np.ndarray, impulses: tuple[np.ndarray, np.ndarray, np.ndarray]
+    def _quick_newton(
+        self, lm: np.ndarray, impulses: tuple[np.ndarray, np.ndarray, np.ndarray], evaluations: int = 5
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The common case in two field evaluations: two Newton steps from ``p = L``, certified by the Taylor bound.
+        """The common case: plain Newton from ``p = L`` for a few field evaluations, each residual evaluated.
 
-        Returns ``(p, residual bound, det(I + J) at the last evaluation, certified (K,) bool)``.
+        A point counts as solved when its evaluated residual is below :data:`SOLVE_TOLERANCE_PX`, ``det(I + J) >
+        1e-3`` there and it moved at most ``2 sigma``; the rest go to the careful path of :meth:`invert`.
+
+        Returns ``(p, residual (K,), det(I + J) at p, solved (K,) bool)``.
         """
-        p = lm
-        with np.errstate(divide="ignore", invalid="ignore"):
-            for _ in range(2):
+        p = lm.copy()
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            for i in range(evaluations):
                 d, jac = _field_at(p, *impulses, self.sigma)
                 r = p + d - lm
+                res = np.hypot(r[:, 0], r[:, 1])
                 a11, a12, a21, a22 = 1.0 + jac[:, 0, 0], jac[:, 0, 1], jac[:, 1, 0], 1.0 + jac[:, 1, 1]
                 det = a11 * a22 - a12 * a21
+                ok = (res < SOLVE_TOLERANCE_PX) & (det > 1e-3)
+                if ok.all() or i == evaluations - 1:
+                    break
                 step = np.stack([a22 * r[:, 0] - a12 * r[:, 1], a11 * r[:, 1] - a21 * r[:, 0]], axis=1) / det[:, None]
-                p = p - step
-            norm2 = np.einsum("ij,ij->i", step, step)
-            res = self._hessian_bound() * norm2
-            ok = (det > 1e-3) & (norm2 < (2.0 * self.sigma) ** 2) & (res < 0.1 * SOLVE_TOLERANCE_PX)
+                p = np.where(ok[:, None], p, p - step)
+            ok &= np.abs(p - lm).max(axis=1) <= 2.0 * self.sigma
         return p, res, det, ok
 
     def _newton(
@@ -363,15 +492,18 @@ def _field_at(
 
 
 def sample_elastic_field(
-    shape: tuple[int, int], n_samples: int, alpha: float, sigma: float, rng: np.random.Generator
+    shape: tuple[int, int], n_samples: int, amplitude_px: float, sigma: float, rng: np.random.Generator
 ) -> GaussianImpulseField:
-    """Draw the paper's field: ``n_samples`` pixel positions uniform over the image (with replacement), each with a
-    displacement uniform in ``[-alpha, alpha]`` in x and in y.
+    """Draw an impulse field: ``n_samples`` pixel positions uniform over the image (with replacement), each with an
+    impulse amplitude uniform in ``[-amplitude_px, amplitude_px]`` in x and in y, smoothed by the unit-integral
+    Gaussian of width ``sigma``. A lone impulse of amplitude ``a`` moves its centre by ``a / (2 pi sigma^2)``.
+
+    :class:`ElasticWarp` derives ``amplitude_px`` from the paper's ``alpha`` (``alpha**2`` as published).
 
     Args:
         shape: image ``(h, w)``.
         n_samples: number of impulses nS.
-        alpha: impulse amplitude bound in pixels.
+        amplitude_px: impulse amplitude bound before smoothing.
         sigma: Gaussian width in pixels.
         rng: the numpy generator to draw from.
     """
@@ -379,7 +511,7 @@ def sample_elastic_field(
     centres = np.empty((n_samples, 2), np.int64)
     centres[:, 0] = rng.integers(0, w, n_samples)
     centres[:, 1] = rng.integers(0, h, n_samples)
-    amplitudes = rng.uniform(-alpha, alpha, (n_samples, 2))
+    amplitudes = rng.uniform(-amplitude_px, amplitude_px, (n_samples, 2))
     return GaussianImpulseField(centres, amplitudes, sigma, (h, w))
 
 
@@ -394,39 +526,45 @@ def perimeter_points(box: np.ndarray, per_edge: int = 4) -> np.ndarray:
     return np.concatenate([top, right, bottom, left])
 
 
+#: How ``alpha`` enters the displacement: ``"published"`` as the paper's code does it (impulses of amplitude
+#: ``alpha * U(-1, 1)`` are blurred and the blurred field is multiplied by ``alpha`` again), ``"once"`` with
+#: ``alpha`` as the impulse amplitude bound only.
+ALPHA_SCALINGS: tuple[str, ...] = ("published", "once")
+
+
 class ElasticWarp(DualTransform):
     """The paper's elastic warp, with landmarks moved exactly to where their pixel went.
 
-    Sample ``n_samples`` pixel positions uniformly; give each a displacement uniform in ``[-alpha, alpha]`` in x
-    and y (every other entry of the two displacement images is 0); convolve both with a Gaussian of width ``sigma``;
-    output pixel ``p`` takes input pixel ``p + d(p)`` (``cv2.remap``). The smoothed field is computed in closed form
-    (:class:`GaussianImpulseField`), never by a full-image blur; each landmark ``L`` goes to the solution ``p`` of
-    ``p + d(p) = L`` (Newton, sub-pixel), and the bbox to the enclosing box of its outline taken through the same
-    inverse (corners and points at most ``sigma`` apart along the edges: the warped edge bulges on the scale
-    sigma, so this is within a few tenths of a pixel of the exact enclosing box, and always contains the corners).
+    Sample ``n_samples`` pixel positions uniformly; give each an impulse uniform in ``[-alpha, alpha]`` in x and y
+    (every other entry of the two impulse images is 0); convolve both with a unit-integral Gaussian of width
+    ``sigma``; with ``alpha_scaling="published"`` multiply the result by ``alpha`` again, as the original
+    implementation does; output pixel ``p`` takes input pixel ``p + d(p)`` (``cv2.remap``). The smoothed field is
+    computed in closed form (:class:`GaussianImpulseField`), never by a full-image blur; each landmark ``L`` goes
+    to the solution ``p`` of ``p + d(p) = L`` (Newton, sub-pixel), and the bbox to the enclosing box of its outline
+    taken through the same inverse.
 
-    **How alpha scales the shift.** The Gaussian is normalised to unit integral (as ``cv2.GaussianBlur`` does), so a
-    lone impulse of amplitude ``a`` displaces its centre by ``a / (2 pi sigma^2)`` and its neighbourhood by
-    ``a / (2 pi sigma^2) exp(-r^2 / (2 sigma^2))``: at most ``alpha / (2 pi sigma^2)`` = 0.16 px for the paper's
-    ``alpha = 100, sigma = 10``. Impulses overlap, so with density ``rho = n_samples / (h w)`` each displacement
-    component is close to normal with standard deviation ``(alpha / sigma) sqrt(rho / (12 pi))``, linear in alpha,
-    proportional to the square root of nS and to ``1 / sigma``; the largest shift over an image is about 3.5 to 4
-    of those. At 224 x 224 with alpha = 100, sigma = 10 (measured over 10 fields): nS = 1000 gives 0.21 px
-    standard deviation, 0.8 px largest shift on average (1.1 px at most), largest ``|dd_x/dx|`` 0.08; nS = h w
-    (every pixel, the density of albumentations' ElasticTransform) gives 1.6 px, 5.4 px (6.5 px at most), 0.48. The
-    Jacobian stays below 1 there, so the warp is one-to-one and the inversion unique.
+    **What alpha means.** A lone impulse moves its neighbourhood by at most :meth:`peak_shift_px`:
+    ``alpha**2 / (2 pi sigma**2)`` as published (15.9 px for the paper's best ``alpha = 100, sigma = 10`` at
+    224 x 224; 24.9 px for the code's defaults ``alpha = 500, sigma = 40``), ``alpha / (2 pi sigma**2)`` with
+    ``"once"`` (0.16 px: what this project did before, a no-op). ``reference_size_px`` makes the parameters
+    resolution-independent: on an image whose shorter side is ``S``, sigma becomes ``sigma * S / reference`` and
+    the shift scales by ``S / reference`` too, so the warp looks the same at the 128 px CPU input as at the paper's
+    224 px. The generalised form (many impulses, ``n_samples`` in the thousands) stays available: the shift of
+    overlapping impulses grows as the square root of their number.
 
-    **Default nS = 1000.** The paper does not fix nS. With its alpha and sigma, 1000 impulses at the network's
-    224 x 224 input give a gentle, sub-pixel warp at low cost: the node grid costs ``2 nS (h / s) (w / s)``
-    multiply-adds for node spacing ``s`` (:meth:`GaussianImpulseField.grid_step`, 6 px here) and each landmark
-    ``~nS`` Gaussians per Newton step. For stronger warps raise ``alpha`` (the shift grows linearly; ``s`` shrinks
-    as ``1 / sqrt(alpha)`` to keep the maps accurate) or ``n_samples`` (the shift grows as its square root).
+    **Folds.** Impulses of ~16 px on sigma = 10 can fold the image (``det(I + J) <= 0`` somewhere): the warped
+    image then shows some input pixels twice, or mirrored. A landmark whose pixel appears more than once in the
+    output image, or lands on a mirrored patch, has no single true position: its coordinates become NaN, so the
+    dataset marks it invisible (never misplaced). Where the field cannot fold (a bound on ``|J|`` proves it, or the
+    Jacobian is checked on a grid) every landmark has exactly one solution.
 
     Args:
-        n_samples: nS, the number of impulses.
-        alpha: impulse amplitude bound in pixels (paper, best on CTU: 100).
-        sigma: Gaussian width in pixels (paper, best on CTU: 10).
-        p: probability of applying.
+        n_samples: nS, the number of impulses (paper code default: 3).
+        alpha: impulse amplitude parameter (paper, best on CTU: 100); see ``alpha_scaling``.
+        sigma: Gaussian width in pixels at the reference size (paper: 10).
+        p: probability of applying (paper code: 0.6).
+        alpha_scaling: ``"published"`` (alpha applied twice) or ``"once"``; see :data:`ALPHA_SCALINGS`.
+        reference_size_px: image side the parameters are given for (e.g. 224), or None to use them as they are.
         border_mode: OpenCV border mode for pixels whose source lies outside the image.
         border_value: fill value when ``border_mode`` is ``cv2.BORDER_CONSTANT``.
         interpolation: OpenCV interpolation flag for the image.
@@ -434,10 +572,12 @@ class ElasticWarp(DualTransform):
 
     def __init__(
         self,
-        n_samples: int = 1000,
+        n_samples: int = 3,
         alpha: float = 100.0,
         sigma: float = 10.0,
-        p: float = 0.5,
+        p: float = 0.6,
+        alpha_scaling: str = "published",
+        reference_size_px: float | None = None,
         border_mode: int = cv2.BORDER_REFLECT_101,
         border_value: float | tuple[float, ...] = 0.0,
         interpolation: int = cv2.INTER_LINEAR,
@@ -445,12 +585,30 @@ class ElasticWarp(DualTransform):
         super().__init__(p=_probability(p))
         if int(n_samples) != n_samples or n_samples < 0:
             raise ValueError(f"ElasticWarp: n_samples must be an integer >= 0, got {n_samples!r}")
+        if alpha_scaling not in ALPHA_SCALINGS:
+            raise ValueError(f"ElasticWarp: alpha_scaling must be one of {ALPHA_SCALINGS}, got {alpha_scaling!r}")
         self.n_samples = int(n_samples)
         self.alpha = _positive("alpha", alpha, allow_zero=True)
         self.sigma = _positive("sigma", sigma)
+        self.alpha_scaling = alpha_scaling
+        self.reference_size_px = (
+            None if reference_size_px is None else _positive("reference_size_px", reference_size_px)
+        )
         self.border_mode = int(border_mode)
         self.border_value = _border_value("border_value", border_value)
         self.interpolation = int(interpolation)
+
+    def field_parameters(self, shape: tuple[int, ...]) -> tuple[float, float]:
+        """``(impulse amplitude bound px, sigma px)`` on an image of ``shape`` (h, w, ...)."""
+        scale = 1.0 if self.reference_size_px is None else min(shape[0], shape[1]) / self.reference_size_px
+        amplitude = self.alpha**2 if self.alpha_scaling == "published" else self.alpha
+        # sigma scales with the image and the shift a / (2 pi sigma^2) with it too: a scales with its cube.
+        return amplitude * scale**3, self.sigma * scale
+
+    def peak_shift_px(self, shape: tuple[int, ...]) -> float:
+        """Largest displacement one impulse causes on an image of ``shape``: ``amplitude / (2 pi sigma^2)``."""
+        amplitude, sigma = self.field_parameters(shape)
+        return amplitude / (2.0 * math.pi * sigma**2)
 
     @property
     def targets_as_params(self) -> list[str]:
@@ -459,14 +617,18 @@ class ElasticWarp(DualTransform):
     def get_params_dependent_on_data(self, params: dict[str, Any], data: dict[str, Any]) -> dict[str, Any]:
         shape = params["shape"]
         h, w = int(shape[0]), int(shape[1])
-        field = sample_elastic_field((h, w), self.n_samples, self.alpha, self.sigma, self.random_generator)
+        amplitude, sigma = self.field_parameters((h, w))
+        field = sample_elastic_field((h, w), self.n_samples, amplitude, sigma, self.random_generator)
         # Keypoints and bbox outlines are inverted together in one Newton solve; apply_to_* pick their rows.
         keypoints = data.get("keypoints")
         kp_xy = np.zeros((0, 2)) if keypoints is None or len(keypoints) == 0 else np.asarray(keypoints)[:, :2]
         bboxes = data.get("bboxes")
         scale = np.array([w, h, w, h], np.float64)
-        outlines = [] if bboxes is None else [self._outline(b[:4] * scale) for b in np.asarray(bboxes, np.float64)]
+        boxes: Any = [] if bboxes is None else np.asarray(bboxes, np.float64)
+        outlines = [self._outline(b[:4] * scale, sigma) for b in boxes]
         moved = field.invert(np.concatenate([kp_xy, *outlines]))[0]
+        # A landmark shown twice or mirrored by a fold has no one position: NaN, which the caller makes invisible.
+        moved[: len(kp_xy)][~field.single_preimage(kp_xy, moved[: len(kp_xy)])] = np.nan
         splits = np.cumsum([len(kp_xy)] + [len(o) for o in outlines])
         return {
             "field": field,
@@ -474,10 +636,10 @@ class ElasticWarp(DualTransform):
             "solved": (np.array(kp_xy, np.float64), np.split(moved, splits)),
         }
 
-    def _outline(self, box_px: np.ndarray) -> np.ndarray:
+    def _outline(self, box_px: np.ndarray, sigma: float) -> np.ndarray:
         """Outline points of a pixel box, at most ``sigma`` apart (at least 4 per edge)."""
         longest = float(max(box_px[2] - box_px[0], box_px[3] - box_px[1], 0.0))
-        return perimeter_points(box_px, max(4, int(math.ceil(longest / self.sigma))))
+        return perimeter_points(box_px, max(4, int(math.ceil(longest / sigma))))
 
     def _remap(self, img: np.ndarray, maps: np.ndarray, interpolation: int) -> np.ndarray:
         return cv2.remap(img, maps, None, interpolation, borderMode=self.border_mode, borderValue=self.border_value)
@@ -502,7 +664,9 @@ class ElasticWarp(DualTransform):
         if solved is not None and solved[0].shape == xy.shape and np.array_equal(solved[0], xy):
             out[:, :2] = solved[1][0]
         else:  # keypoints other than those seen when the parameters were drawn (e.g. a replay)
-            out[:, :2] = field.invert(xy)[0]
+            moved = field.invert(xy)[0]
+            moved[~field.single_preimage(xy, moved)] = np.nan
+            out[:, :2] = moved
         return out
 
     def apply_to_bboxes(
@@ -521,12 +685,15 @@ class ElasticWarp(DualTransform):
         if solved is not None and len(solved[1]) == len(bboxes) + 2:
             moved = solved[1][1:-1]
         else:
-            moved = [field.invert(self._outline(b * scale))[0] for b in bboxes[:, :4].astype(np.float64)]
+            moved = [field.invert(self._outline(b * scale, field.sigma))[0] for b in bboxes[:, :4].astype(np.float64)]
         out[:, :4] = np.stack([np.concatenate([m.min(axis=0), m.max(axis=0)]) for m in moved]) / scale
         return out
 
     def get_transform_init_args_names(self) -> tuple[str, ...]:
-        return ("n_samples", "alpha", "sigma", "border_mode", "border_value", "interpolation")
+        return (
+            "n_samples", "alpha", "sigma", "alpha_scaling", "reference_size_px", "border_mode", "border_value",
+            "interpolation",
+        )  # fmt: skip
 
 
 def warp_with_landmarks(
