@@ -9,7 +9,7 @@ from torch import nn
 
 from cml.data.tables import NUM_LANDMARKS
 from cml.models import LandmarkCategoryLoss, LandmarkCategoryNet, build_model
-from cml.models.losses import masked_heatmap_mse
+from cml.models.losses import masked_heatmap_kl, masked_heatmap_mse
 from cml.models.orconv import ORConv2d
 from cml.models.summary import canonical_vgg16_conv1_to_conv4, count, main, parameter_rows
 
@@ -161,7 +161,9 @@ def test_loss_terms_match_their_definitions() -> None:
         "attribute_logits": torch.randn(b, a, 2),
     }
     t = targets(b, 8, a)
-    loss = LandmarkCategoryLoss(category_weight=1.0, attribute_weight=20.0, heatmap_weight=10.0)(out, t)
+    loss = LandmarkCategoryLoss(
+        category_weight=1.0, attribute_weight=20.0, heatmap_weight=10.0, heatmap_loss="gaussian"
+    )(out, t)
     # category: mean CE over the labelled samples only (index 1 has -1)
     keep = t["category"] >= 0
     cat = F.cross_entropy(out["category_logits"][keep], t["category"][keep])
@@ -178,6 +180,35 @@ def test_loss_terms_match_their_definitions() -> None:
     vis = t["visible"]
     torch.testing.assert_close(loss["heatmaps"], (sq * vis).sum() / vis.sum())
     torch.testing.assert_close(loss["loss"], cat + 20 * loss["attributes"] + 10 * loss["heatmaps"])
+
+
+def test_spatial_softmax_loss_is_the_kl_from_the_normalised_target() -> None:
+    """Default heatmap term: KL(target / its mass || softmax over the map's pixels), visible maps only; zero when
+    the logits are the log of the target, and an all-flat prediction is penalised (no cheap all-zero minimum)."""
+    torch.manual_seed(3)
+    target = torch.rand(2, NUM_LANDMARKS, 6, 6) + 0.01
+    vis = torch.ones(2, NUM_LANDMARKS)
+    vis[1, 2] = 0
+    logits = torch.randn(2, NUM_LANDMARKS, 6, 6)
+    t = (target / target.sum(dim=(2, 3), keepdim=True)).flatten(2)
+    kl = (t * (t.log() - logits.flatten(2).log_softmax(-1))).sum(-1)
+    torch.testing.assert_close(masked_heatmap_kl(logits, target, vis), (kl * vis).sum() / vis.sum())
+    assert float(masked_heatmap_kl(target.log() + 5.0, target, vis)) == pytest.approx(0.0, abs=1e-5)
+    assert float(masked_heatmap_kl(torch.zeros_like(logits), target, vis)) > 0.05
+    out = {"heatmaps": logits, "category_logits": torch.zeros(2, 3)}
+    tt = {"heatmaps": target, "visible": vis, "category": torch.tensor([-1, -1])}
+    total = LandmarkCategoryLoss(heatmap_weight=2.0)(out, tt)["loss"]
+    torch.testing.assert_close(total, 2 * masked_heatmap_kl(logits, target, vis))
+    with pytest.raises(ValueError, match="heatmap_loss"):
+        LandmarkCategoryLoss(heatmap_loss="focal")
+
+
+def test_small_network_keeps_a_full_width_landmark_branch() -> None:
+    """At a quarter width the branch would end in 4 channels for 8 maps (rank 4): the CPU network keeps it whole."""
+    small = build_model("small")
+    assert small.config["landmark_width_mult"] == 1.0 and small.config["heatmap_output"] == "spatial_softmax"
+    assert small.landmark_branch.to_heatmaps.in_channels >= NUM_LANDMARKS
+    assert build_model("small", landmark_width_mult=0.25).landmark_branch.to_heatmaps.in_channels == 4
 
 
 def test_invisible_landmarks_and_unlabelled_samples_do_not_contribute() -> None:

@@ -22,7 +22,8 @@ class Decoded:
 
     Attributes:
         positions: (..., K, 2) float32 sub-pixel ``(x, y)`` in input pixels.
-        confidence: (..., K) float32 heatmap value at the peak (1.0 for a perfect target).
+        confidence: (..., K) float32: for Gaussian maps the value at the peak (1.0 for a perfect target); for
+            spatial-softmax logits the share of the distribution's mass inside the covariance window.
         covariance: (..., K, 2, 2) float32 covariance of the heatmap mass around its peak, input pixels squared.
     """
 
@@ -45,6 +46,12 @@ class HeatmapCodec:
         sigma: Gaussian standard deviation in heatmap pixels.
         cov_radius: half-width (heatmap pixels) of the window around the peak used for the covariance;
             default ``3 * sigma``.
+        heatmap_output: what the maps to decode are: ``"gaussian"`` (peak-1 Gaussians, as the targets) or
+            ``"spatial_softmax"`` (per-map logits of a distribution over the pixels, see
+            :class:`cml.models.network.LandmarkCategoryNet`). Logits are turned into peak-1 maps ``exp(l - max l)``
+            before decoding, so the Newton step on their log is exact for quadratic logits, the covariance is that
+            of the predicted distribution near its mode, and the confidence is the share of the distribution's mass
+            inside the covariance window (1 for a single sharp peak, low for a spread or multi-modal map).
     """
 
     def __init__(
@@ -53,7 +60,11 @@ class HeatmapCodec:
         heatmap_size: tuple[int, int],
         sigma: float = 2.0,
         cov_radius: int | None = None,
+        heatmap_output: str = "gaussian",
     ) -> None:
+        if heatmap_output not in ("gaussian", "spatial_softmax"):
+            raise ValueError(f"heatmap_output must be 'gaussian' or 'spatial_softmax', got {heatmap_output!r}")
+        self.heatmap_output = heatmap_output
         if sigma <= 0:
             raise ValueError(f"sigma must be > 0, got {sigma}")
         if min(*input_size, *heatmap_size) <= 0:
@@ -126,6 +137,8 @@ class HeatmapCodec:
         h, w = hm.shape[-2:]
         flat = hm.reshape(-1, h, w)
         m = flat.shape[0]
+        if self.heatmap_output == "spatial_softmax":  # logits -> peak-1 maps exp(l - max l)
+            flat = np.exp(flat - flat.reshape(m, -1).max(axis=1)[:, None, None])
         idx = flat.reshape(m, -1).argmax(axis=1)
         py, px = np.divmod(idx, w)
         conf = flat[np.arange(m), py, px]
@@ -161,7 +174,9 @@ class HeatmapCodec:
                 pos_hm[ok] = cand[ok]
                 done |= ok
 
-        cov_hm = self._window_covariance(flat, px, py, pos_hm)
+        cov_hm, window_mass = self._window_covariance(flat, px, py, pos_hm)
+        if self.heatmap_output == "spatial_softmax":
+            conf = window_mass / np.maximum(flat.reshape(m, -1).sum(axis=1, dtype=np.float64), _EPS)
         s = 1.0 / self._scale  # heatmap px -> input px
         cov_in = cov_hm * np.outer(s, s)[None]
         positions = self.to_input(pos_hm)
@@ -171,7 +186,10 @@ class HeatmapCodec:
             covariance=cov_in.reshape(*lead, 2, 2).astype(np.float32),
         )
 
-    def _window_covariance(self, flat: np.ndarray, px: np.ndarray, py: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    def _window_covariance(
+        self, flat: np.ndarray, px: np.ndarray, py: np.ndarray, centre: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``(covariance (m, 2, 2) heatmap px², non-negative mass inside the window (m,))``."""
         m, h, w = flat.shape
         r = self.cov_radius
         offs = np.arange(-r, r + 1)
@@ -192,4 +210,4 @@ class HeatmapCodec:
         # An empty map carries no information: report the window's uniform spread.
         uniform = ((2 * r + 1) ** 2 - 1) / 12.0
         cov[mass <= _EPS] = np.eye(2) * uniform
-        return cov
+        return cov, mass

@@ -1,6 +1,14 @@
 """Loss of the landmark + category network.
 
-``loss = category_weight · CE(category) + attribute_weight · weighted CE(attributes) + heatmap_weight · masked MSE``.
+``loss = category_weight · CE(category) + attribute_weight · weighted CE(attributes) + heatmap_weight · heatmap term``,
+the heatmap term being the visibility-masked KL divergence of the spatial softmax from the normalised Gaussian target
+(``heatmap_loss="spatial_softmax"``, the default) or Liu & Lu's masked MSE against peak-1 Gaussians (``"gaussian"``).
+
+Why not MSE by default: with a 3 px Gaussian on a 128 x 128 map more than 99 % of the target is zero, the mean
+squared error of an all-zero prediction is only the target's energy (about 0.0017), and a network trained from
+scratch settles there (measured: 300 steps on 16 samples left NE 0.42 on those same samples, the loss flat at the
+energy; the cross-entropy reached NE 0.002). The cross-entropy's gradient pulls every map's mass towards its landmark
+whatever the background.
 """
 
 from __future__ import annotations
@@ -31,6 +39,28 @@ def masked_heatmap_mse(pred: Tensor, target: Tensor, visible: Tensor) -> Tensor:
     return (per_map * vis).sum() / vis.sum().clamp_min(1.0)
 
 
+def masked_heatmap_kl(logits: Tensor, target: Tensor, visible: Tensor) -> Tensor:
+    """KL divergence from the normalised target to the spatial softmax, over the visible landmarks' maps.
+
+    Args:
+        logits: (B, K, H, W) predicted logits (softmax over each map's H·W pixels).
+        target: (B, K, H, W) non-negative Gaussian targets (normalised to unit mass here).
+        visible: (B, K) weights (1 visible, 0 not).
+
+    Returns:
+        scalar: ``sum_{b,k} visible · KL(t_bk || softmax(l_bk)) / max(sum visible, 1)``; 0 for a perfect prediction.
+    """
+    log_p = logits.flatten(2).log_softmax(dim=-1)
+    t = target.flatten(2).clamp_min(0.0)
+    t = t / t.sum(dim=-1, keepdim=True).clamp_min(1e-12)
+    per_map = (t * (t.clamp_min(1e-12).log() - log_p)).sum(dim=-1)  # (B, K)
+    vis = visible.to(per_map.dtype)
+    return (per_map * vis).sum() / vis.sum().clamp_min(1.0)
+
+
+HEATMAP_LOSSES = {"spatial_softmax": masked_heatmap_kl, "gaussian": masked_heatmap_mse}
+
+
 class LandmarkCategoryLoss(nn.Module):
     """Weighted sum of the category, attribute and heatmap terms.
 
@@ -41,7 +71,9 @@ class LandmarkCategoryLoss(nn.Module):
     Args:
         category_weight: weight of the category cross-entropy (targets -1 are ignored).
         attribute_weight: weight of the attribute cross-entropy (2-way per attribute, targets -1 ignored).
-        heatmap_weight: weight of the visibility-masked heatmap MSE.
+        heatmap_weight: weight of the visibility-masked heatmap term.
+        heatmap_loss: ``"spatial_softmax"`` (KL of the spatial softmax, :func:`masked_heatmap_kl`) or
+            ``"gaussian"`` (MSE, :func:`masked_heatmap_mse`); must match the model's ``heatmap_output``.
         attribute_class_weights: (negative, positive) class weights of the attribute cross-entropy; the term is the
             class-weighted mean (``sum w_y · ce / sum w_y``) over labelled attributes.
 
@@ -56,8 +88,12 @@ class LandmarkCategoryLoss(nn.Module):
         attribute_weight: float = 20.0,
         heatmap_weight: float = 10.0,
         attribute_class_weights: Sequence[float] = (0.1, 1.0),
+        heatmap_loss: str = "spatial_softmax",
     ) -> None:
         super().__init__()
+        if heatmap_loss not in HEATMAP_LOSSES:
+            raise ValueError(f"heatmap_loss must be one of {sorted(HEATMAP_LOSSES)}, got {heatmap_loss!r}")
+        self.heatmap_loss = heatmap_loss
         if len(attribute_class_weights) != 2:
             raise ValueError(f"attribute_class_weights must be (negative, positive), got {attribute_class_weights}")
         self.category_weight = float(category_weight)
@@ -87,7 +123,7 @@ class LandmarkCategoryLoss(nn.Module):
                 f"targets['category'] must be ({logits.shape[0]},) long, got {tuple(cat.shape)} {cat.dtype}"
             )
 
-        heat = masked_heatmap_mse(pred_hm, hm.to(pred_hm.dtype), vis)
+        heat = HEATMAP_LOSSES[self.heatmap_loss](pred_hm, hm.to(pred_hm.dtype), vis)
         labelled = cat != IGNORE
         if labelled.any():
             category = F.cross_entropy(logits, cat, ignore_index=IGNORE)

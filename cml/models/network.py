@@ -40,8 +40,11 @@ INPUT_MULTIPLE: Final[int] = 32
 MODEL_CONFIGS: Final[dict[str, dict[str, Any]]] = {
     "cml_vgg16_orn": {"orientations": 4, "width_mult": 1.0, "input_size": 224},
     "liu_lu_vgg16": {"orientations": 1, "width_mult": 1.0, "input_size": 224},
-    "small": {"orientations": 4, "width_mult": 0.25, "input_size": 128},
+    "small": {"orientations": 4, "width_mult": 0.25, "input_size": 128, "landmark_width_mult": 1.0},
 }
+
+#: What the landmark branch's maps are (see :class:`LandmarkCategoryNet`).
+HEATMAP_OUTPUTS: Final[tuple[str, ...]] = ("spatial_softmax", "gaussian")
 
 Stage = Literal["all", "landmarks", "whole"]
 STAGES: Final[tuple[str, ...]] = ("all", "landmarks", "whole")
@@ -59,6 +62,13 @@ class LandmarkCategoryNet(nn.Module):
         batch_norm: batch norm after the convolutions (see :mod:`cml.models.backbone`).
         averaged: A-ORConv gradient averaging (``False`` = ORConv's summed gradient).
         dropout: dropout before the output FC layers.
+        landmark_width_mult: width multiplier of the landmark branch (None: ``width_mult``). At a quarter width
+            the branch ends in 4 channels feeding 8 maps, a rank-4 output that cannot place 8 independent peaks;
+            the CPU-size network keeps the branch at full width (28 k -> 450 k parameters, still cheap).
+        heatmap_output: ``"spatial_softmax"`` (default): each map holds logits of a distribution over its pixels,
+            trained by cross-entropy against the normalised Gaussian target and decoded after a spatial softmax
+            (:class:`cml.data.codec.HeatmapCodec`); ``"gaussian"``: Liu & Lu's maps regressed onto Gaussians of
+            peak 1 by MSE. The attention branch reads peak-1 maps in both cases (``exp(l - max l)`` for logits).
         name: the configuration name (stored in :attr:`config`, written into exported models).
     """
 
@@ -73,11 +83,16 @@ class LandmarkCategoryNet(nn.Module):
         batch_norm: bool = True,
         averaged: bool = True,
         dropout: float = 0.5,
+        landmark_width_mult: float | None = None,
+        heatmap_output: str = "spatial_softmax",
         name: str = "custom",
     ) -> None:
         super().__init__()
         if input_size < INPUT_MULTIPLE or input_size % INPUT_MULTIPLE:
             raise ValueError(f"input_size must be a positive multiple of {INPUT_MULTIPLE}, got {input_size}")
+        if heatmap_output not in HEATMAP_OUTPUTS:
+            raise ValueError(f"heatmap_output must be one of {HEATMAP_OUTPUTS}, got {heatmap_output!r}")
+        landmark_width = float(width_mult if landmark_width_mult is None else landmark_width_mult)
         self.config: dict[str, Any] = {
             "name": name,
             "num_categories": int(num_categories),
@@ -88,14 +103,17 @@ class LandmarkCategoryNet(nn.Module):
             "batch_norm": bool(batch_norm),
             "averaged": bool(averaged),
             "dropout": float(dropout),
+            "landmark_width_mult": landmark_width,
+            "heatmap_output": heatmap_output,
         }
+        self.heatmap_output = heatmap_output
         self.input_size = int(input_size)
         self.num_landmarks = NUM_LANDMARKS
         self.backbone = VGGBackbone(
             orientations=orientations, width_mult=width_mult, batch_norm=batch_norm, averaged=averaged
         )
         c4 = self.backbone.out_channels
-        self.landmark_branch = LandmarkBranch(c4, width_mult=width_mult, batch_norm=batch_norm)
+        self.landmark_branch = LandmarkBranch(c4, width_mult=landmark_width, batch_norm=batch_norm)
         self.attention = AttentionBranch(
             c4, heatmap_stride=self.landmark_branch.upsampling, width_mult=width_mult, batch_norm=batch_norm
         )
@@ -187,6 +205,8 @@ class LandmarkCategoryNet(nn.Module):
         """``(features (B, C4, h, w), heatmaps (B, 8, H, W)) -> {"category_logits" (B, C)[, "attribute_logits"]}``."""
         if self.stage == "landmarks":
             features, heatmaps = features.detach(), heatmaps.detach()
+        if self.heatmap_output == "spatial_softmax":  # logits -> peak-1 maps, what the attention branch expects
+            heatmaps = (heatmaps - heatmaps.amax(dim=(2, 3), keepdim=True)).exp()
         out: dict[str, Tensor] = self.head(self.attention(features, heatmaps))
         return out
 
@@ -211,8 +231,9 @@ def build_model(
 
     ``width_mult``, ``input_size`` and ``orientations`` default to the named configuration's values (for the paper
     network ``cml_vgg16_orn``: 1.0, 224, 4; ``small``: 0.25, 128, 4; ``liu_lu_vgg16``: 1.0, 224, 1); a value given
-    here overrides it. Other keyword arguments go to :class:`LandmarkCategoryNet` (``batch_norm``, ``averaged``,
-    ``dropout``).
+    here overrides it (``small`` also sets ``landmark_width_mult=1.0``). Other keyword arguments go to
+    :class:`LandmarkCategoryNet` (``batch_norm``, ``averaged``, ``dropout``, ``landmark_width_mult``,
+    ``heatmap_output``).
 
     Args:
         name: one of :data:`MODEL_CONFIGS`.
@@ -225,7 +246,7 @@ def build_model(
     """
     if name not in MODEL_CONFIGS:
         raise ValueError(f"build_model: unknown model {name!r}; known: {', '.join(MODEL_CONFIGS)}")
-    allowed = {"batch_norm", "averaged", "dropout"}
+    allowed = {"batch_norm", "averaged", "dropout", "landmark_width_mult", "heatmap_output"}
     unknown = set(kwargs) - allowed
     if unknown:
         raise ValueError(f"build_model: unknown arguments {sorted(unknown)}; allowed extras: {sorted(allowed)}")
@@ -233,6 +254,10 @@ def build_model(
     for key, value in (("width_mult", width_mult), ("input_size", input_size), ("orientations", orientations)):
         if value is not None:
             cfg[key] = value
+    if kwargs.get("landmark_width_mult") is None:
+        kwargs.pop("landmark_width_mult", None)  # the named configuration's value, else width_mult
+    else:
+        cfg.pop("landmark_width_mult", None)
     if name == "liu_lu_vgg16" and cfg["orientations"] != 1:
         raise ValueError(f"build_model: liu_lu_vgg16 is the plain VGG (orientations=1), got {cfg['orientations']}")
     return LandmarkCategoryNet(

@@ -4,3 +4,5 @@ name: liu_lu_vgg16
 num_categories: 50
 num_attributes: 0
 input_size: 224
+# spatial_softmax: per-map logits trained by cross-entropy (cml.models.losses); gaussian: Liu & Lu's MSE maps
+heatmap_output: spatial_softmax

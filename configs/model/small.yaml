@@ -4,3 +4,5 @@ name: small
 num_categories: 50
 num_attributes: 0
 input_size: 128
+# spatial_softmax: per-map logits trained by cross-entropy (cml.models.losses); gaussian: Liu & Lu's MSE maps
+heatmap_output: spatial_softmax
