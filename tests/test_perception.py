@@ -12,6 +12,7 @@ import onnx
 import pytest
 import torch
 
+from cml.data.preprocess import DEFAULT_BBOX_ENLARGE, crop_bbox
 from cml.models import build_model
 from cml.robot.perception import REQUIRED_KEYS, OnnxLandmarkDetector
 from cml.train.export import export_onnx
@@ -137,15 +138,21 @@ def test_bad_batches_are_refused(detector: OnnxLandmarkDetector, batch: np.ndarr
         detector.run(batch)
 
 
-def test_a_bbox_partly_outside_is_clipped_and_one_outside_refused(detector: OnnxLandmarkDetector) -> None:
+def test_the_runner_crops_as_training_does_and_refuses_a_bbox_outside(detector: OnnxLandmarkDetector) -> None:
+    """detect() feeds the network exactly the training crop (cml.data.preprocess): the bbox enlarged by the
+    contract's factor, bilinear, black past the image edge, so a bbox partly outside is padded, not clipped."""
     image = np.random.default_rng(3).integers(0, 256, (80, 100, 3), dtype=np.uint8)
-    _, region = detector.preprocess(image, np.array([-20.4, 30.0, 60.2, 95.0]))
-    assert region.tolist() == [0, 30, 61, 80]  # rounded outwards, then clipped to the image
-    partly = detector.detect(image, np.array([-20.4, 30.0, 60.2, 95.0]))
-    inside = detector.detect(image, np.array([0.0, 30.0, 61.0, 80.0]))
-    np.testing.assert_array_equal(partly.landmarks, inside.landmarks)
-    assert partly.bbox.tolist() == [0, 30, 61, 80]
-    assert np.all((partly.landmarks >= [-0.5, 29.5]) & (partly.landmarks <= [60.5, 79.5]))
+    bbox = np.array([-20.4, 30.0, 60.2, 95.0])
+    x, affine = detector.preprocess(image, bbox)
+    assert detector.contract.bbox_enlarge == DEFAULT_BBOX_ENLARGE
+    crop, want = crop_bbox(image, bbox, (SIZE, SIZE), DEFAULT_BBOX_ENLARGE)
+    np.testing.assert_array_equal(affine, want)
+    np.testing.assert_allclose(x, detector.contract.normalise(crop))
+    assert (crop[:, :8] == 0).all()  # left of the image: black, as in training
+    det = detector.detect(image, bbox)
+    cx, cy, bw, bh = 19.9, 62.5, 80.6 * DEFAULT_BBOX_ENLARGE, 65.0 * DEFAULT_BBOX_ENLARGE
+    np.testing.assert_allclose(det.bbox, [cx - bw / 2, cy - bh / 2, cx + bw / 2, cy + bh / 2], atol=1e-4)
+    assert np.all((det.landmarks >= det.bbox[:2] - 0.5) & (det.landmarks <= det.bbox[2:] + 0.5))
     for bbox, message in [
         ([120, 0, 150, 50], r"bbox \[120\.0, 0\.0, 150\.0, 50\.0\] lies outside the 100x80 image"),
         ([-50, -40, -10, -1], r"lies outside the 100x80 image"),

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from typing import Any
 
 import cv2
@@ -13,6 +14,7 @@ from torch.utils.data import Dataset, default_collate
 
 from cml.data.codec import HeatmapCodec
 from cml.data.errors import DataError, OnError, ProblemReport
+from cml.data.preprocess import Preprocess, apply_affine, crop_bbox
 from cml.data.schema import Annotation, Sample, load_sample
 from cml.data.tables import IMAGE_MEAN, IMAGE_STD
 
@@ -24,6 +26,8 @@ def crop_and_resize(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Crop the (enlarged) bbox and resize it to ``out_size``; pixels outside the image are black.
 
+    The one crop of the project (:func:`cml.data.preprocess.crop_bbox`, which the robot runner uses too).
+
     Args:
         sample: the source sample.
         out_size: ``(w, h)`` of the result.
@@ -32,18 +36,8 @@ def crop_and_resize(
     Returns:
         ``(image (h, w, 3) uint8, landmarks (8, 2) float32 in output pixels, affine (2, 3) source -> output)``.
     """
-    x1, y1, x2, y2 = (float(v) for v in sample.bbox)
-    cx, cy = (x1 + x2) / 2, (y1 + y2) / 2
-    bw, bh = (x2 - x1) * enlarge, (y2 - y1) * enlarge
-    w, h = out_size
-    sx, sy = w / bw, h / bh
-    # Maps the crop's continuous box [cx-bw/2, cx+bw/2] onto [0, w] (pixel-centre convention: x_out + 0.5 = ...).
-    affine = np.array([[sx, 0, -(cx - bw / 2) * sx - 0.5 + 0.5 * sx], [0, sy, -(cy - bh / 2) * sy - 0.5 + 0.5 * sy]])
-    image = cv2.warpAffine(
-        sample.image, affine, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0)
-    )
-    lms = sample.landmarks.astype(np.float64) @ affine[:, :2].T + affine[:, 2]
-    return image, lms.astype(np.float32), affine
+    image, affine = crop_bbox(sample.image, sample.bbox, out_size, enlarge)
+    return image, apply_affine(affine, sample.landmarks).astype(np.float32), affine
 
 
 def item_seed(base_seed: int, epoch: int, index: int) -> int:
@@ -72,6 +66,11 @@ class LandmarkDataset(Dataset[dict[str, Any] | None]):
         seed: base seed of the augmentation streams.
         on_error: ``"raise"``: a bad sample raises :class:`~cml.data.errors.DataError`; ``"skip"``: the item is
             ``None`` and :func:`collate_skip` drops it and records it in the batch's ``"skipped"`` list.
+        heatmap_output: the model's map type (``"spatial_softmax"`` or ``"gaussian"``), for :attr:`codec`'s
+            decoding; targets are Gaussians of peak 1 either way.
+        bbox_jitter: before cropping, move each bbox side by up to this fraction of the bbox's width or height
+            (uniform, seeded per item like the augmentation), as a garment detector's boxes would differ from the
+            annotated ones; 0 = crop the annotated box.
     """
 
     def __init__(
@@ -85,10 +84,17 @@ class LandmarkDataset(Dataset[dict[str, Any] | None]):
         augment: Augment | None = None,
         seed: int = 0,
         on_error: OnError = "raise",
+        heatmap_output: str = "spatial_softmax",
+        bbox_jitter: float = 0.0,
     ) -> None:
+        if not 0.0 <= bbox_jitter < 0.5:
+            raise ValueError(f"bbox_jitter must be in [0, 0.5), got {bbox_jitter}")
+        self.bbox_jitter = float(bbox_jitter)
         self.annotations = list(annotations)
         self.input_size = (int(input_size[0]), int(input_size[1]))
-        self.codec = HeatmapCodec(self.input_size, heatmap_size or self.input_size, sigma)
+        self.codec = HeatmapCodec(
+            self.input_size, heatmap_size or self.input_size, sigma, heatmap_output=heatmap_output
+        )
         self.bbox_enlarge = bbox_enlarge
         self.augment = augment
         self.seed = seed
@@ -96,6 +102,22 @@ class LandmarkDataset(Dataset[dict[str, Any] | None]):
         self.epoch = 0
         self._mean = np.array(IMAGE_MEAN, np.float32) * 255
         self._std = np.array(IMAGE_STD, np.float32) * 255
+
+    @property
+    def preprocess(self) -> Preprocess:
+        """The contract this dataset feeds a network with (square inputs), for evaluation and export."""
+        w, h = self.input_size
+        if w != h:
+            raise ValueError(f"LandmarkDataset.preprocess: the contract is for square inputs, got {w}x{h}")
+        return Preprocess(
+            input_size=w,
+            bbox_enlarge=float(self.bbox_enlarge),
+            heatmap_sigma=self.codec.sigma,
+            heatmap_output=self.codec.heatmap_output,
+            heatmap_size=self.codec.heatmap_size[0],
+            mean=IMAGE_MEAN,
+            std=IMAGE_STD,
+        )
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
@@ -120,6 +142,8 @@ class LandmarkDataset(Dataset[dict[str, Any] | None]):
         """
         sample = load_sample(self.annotations[index], with_depth=False)
         w, h = self.input_size
+        if self.bbox_jitter > 0:
+            sample = replace(sample, bbox=self._jittered_bbox(sample.bbox, index))
         image, lms, _ = crop_and_resize(sample, self.input_size, self.bbox_enlarge)
         visible = sample.visible.copy()
         in_picture = sample.in_picture.copy()
@@ -139,6 +163,13 @@ class LandmarkDataset(Dataset[dict[str, Any] | None]):
         visible = (visible.astype(bool) & inside).astype(np.uint8)
         in_picture = (in_picture.astype(bool) & inside).astype(np.uint8)
         return image, lms.astype(np.float32), visible, in_picture, sample
+
+    def _jittered_bbox(self, bbox: np.ndarray, index: int) -> np.ndarray:
+        rng = np.random.default_rng([item_seed(self.seed, self.epoch, index), 0xB0B])
+        x1, y1, x2, y2 = (float(v) for v in bbox)
+        bw, bh = x2 - x1, y2 - y1
+        d = rng.uniform(-self.bbox_jitter, self.bbox_jitter, 4) * np.array([bw, bh, bw, bh])
+        return np.array([x1 + d[0], y1 + d[1], x2 + d[2], y2 + d[3]], np.float32)
 
     def _load(self, index: int) -> dict[str, Any]:
         image, lms, visible, in_picture, sample = self.prepare(index)

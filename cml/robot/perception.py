@@ -1,24 +1,23 @@
 """Robot-side landmark + category detection with onnxruntime (no torch import).
 
 The runner reads the preprocessing contract that :func:`cml.train.export.export_onnx` writes into the model's
-``metadata_props`` (input size, mean/std, landmark order, category names), so a model file is self-describing.
-Heatmaps are decoded by :class:`cml.data.codec.HeatmapCodec` (the one decoder of the project); the largest
-eigenvalue of each landmark's covariance is the policy's uncertainty.
+``metadata_props`` (:class:`cml.data.preprocess.Preprocess`: input size, bbox enlargement, crop, mean/std, heatmap
+sigma and map type; landmark order, category names), so a model file is self-describing and the garment region is
+cropped exactly as in training. Heatmaps are decoded by :class:`cml.data.codec.HeatmapCodec` (the one decoder of the
+project); the largest eigenvalue of each landmark's covariance is the policy's uncertainty.
 """
 
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 import onnxruntime as ort
 
-from cml.data.codec import HeatmapCodec
+from cml.data.preprocess import Preprocess, apply_affine, invert_affine
 
 REQUIRED_KEYS: tuple[str, ...] = (
     "cml.input_size",
@@ -36,7 +35,7 @@ class Detection:
 
     Attributes:
         landmarks: (K, 2) float32 ``(x, y)`` pixels (pixel-centre convention) in the original image.
-        confidence: (K,) float32 heatmap peak value.
+        confidence: (K,) float32 decoder confidence (see :class:`cml.data.codec.Decoded`).
         covariance: (K, 2, 2) float32 px² in the original image.
         uncertainty: (K,) float32 largest covariance eigenvalue, px² (the stretching policy's uncertainty).
         category_probs: (C,) float32 softmax of the category logits.
@@ -44,7 +43,8 @@ class Detection:
         category_name: its name from the model's metadata.
         landmark_names: the K names, in the order of the rows above.
         attribute_probs: (A,) float32 probability that each attribute is present, or ``None``.
-        bbox: (4,) float32 ``(x1, y1, x2, y2)`` edge coordinates of the region that was fed to the network.
+        bbox: (4,) float32 ``(x1, y1, x2, y2)`` edge coordinates of the region that was fed to the network (the
+            enlarged bbox; it may reach past the image, where the network saw black).
     """
 
     landmarks: np.ndarray
@@ -116,10 +116,10 @@ class OnnxLandmarkDetector:
         self.input_name = self.session.get_inputs()[0].name
         self._check_graph()
         self.model_name = meta.get("cml.model_name", "")
-        size = (self.input_size, self.input_size)
-        # The training sigma sets the covariance window (3 sigma), so uncertainties match the evaluation's.
-        self.heatmap_sigma = float(meta.get("cml.heatmap_sigma", 2.0))
-        self.codec = HeatmapCodec(input_size=size, heatmap_size=size, sigma=self.heatmap_sigma)
+        # The training contract: crop, normalisation, and the sigma that sets the covariance window (3 sigma).
+        self.contract = Preprocess.from_metadata(meta, where=str(self.path))
+        self.heatmap_sigma = self.contract.heatmap_sigma
+        self.codec = self.contract.codec()
 
     def _meta_json(self, key: str, kind: type) -> Any:
         """The JSON value of metadata ``key``, which must be a ``kind``; ``ValueError`` naming file and key."""
@@ -169,15 +169,15 @@ class OnnxLandmarkDetector:
 
     # -- preprocessing ---------------------------------------------------------------------------------------------
     def preprocess(self, image_rgb: np.ndarray, bbox: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """``image (H, W, 3) uint8`` RGB -> ``(input (3, S, S) float32, region (4,) float64 x1 y1 x2 y2)``.
+        """``image (H, W, 3) uint8`` RGB -> ``(input (3, S, S) float32, affine (2, 3) image -> network input)``.
 
-        The region is the bbox rounded outwards to whole pixels and clipped to the image (the whole image when
-        ``bbox`` is ``None``); it is resized to ``S × S`` as the metadata's ``cml.preprocess`` states.
+        Exactly the training crop (:class:`cml.data.preprocess.Preprocess`): the bbox (the whole image when
+        ``None``) enlarged about its centre by the model's ``cml.bbox_enlarge``, warped bilinearly onto ``S × S``
+        with black outside the image, normalised by the model's mean/std.
 
         Raises:
             ValueError: for an image that is not a non-empty (H, W, 3) uint8 array, a bbox that is not 4 finite
-                numbers, has no area (``x2 <= x1`` or ``y2 <= y1``) or lies wholly outside the image. A bbox partly
-                outside is clipped to the image.
+                numbers, has no area (``x2 <= x1`` or ``y2 <= y1``) or lies wholly outside the image.
         """
         if not isinstance(image_rgb, np.ndarray):
             raise ValueError(f"detect: image must be an (H, W, 3) uint8 RGB array, got {type(image_rgb).__name__}")
@@ -187,7 +187,7 @@ class OnnxLandmarkDetector:
         if h == 0 or w == 0:
             raise ValueError(f"detect: image is empty ({w}x{h} pixels)")
         if bbox is None:
-            x1, y1, x2, y2 = 0, 0, w, h
+            b = np.array([0.0, 0.0, float(w), float(h)])
         else:
             try:
                 b = np.asarray(bbox, np.float64).reshape(-1)
@@ -197,18 +197,10 @@ class OnnxLandmarkDetector:
                 raise ValueError(f"detect: bbox must be 4 finite numbers (x1, y1, x2, y2), got {bbox}")
             if b[2] <= b[0] or b[3] <= b[1]:
                 raise ValueError(f"detect: bbox {b.tolist()} has no area (needs x2 > x1 and y2 > y1)")
-            x1, y1 = max(0, math.floor(b[0])), max(0, math.floor(b[1]))
-            x2, y2 = min(w, math.ceil(b[2])), min(h, math.ceil(b[3]))
-            if x2 <= x1 or y2 <= y1:
+            if b[2] <= 0 or b[3] <= 0 or b[0] >= w or b[1] >= h:
                 raise ValueError(f"detect: bbox {b.tolist()} lies outside the {w}x{h} image (empty inside the image)")
-        crop = image_rgb[y1:y2, x1:x2]
-        s = self.input_size
-        if crop.shape[:2] != (s, s):
-            shrink = crop.shape[0] * crop.shape[1] > s * s
-            crop = cv2.resize(crop, (s, s), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
-        x = (crop.astype(np.float32) / 255.0 - self.mean) / self.std
-        return np.ascontiguousarray(x.transpose(2, 0, 1)), np.array([x1, y1, x2, y2], np.float64)
-
+        crop, affine = self.contract.crop(image_rgb, b)
+        return self.contract.normalise(crop), affine
     # -- inference -------------------------------------------------------------------------------------------------
     def run(self, batch: np.ndarray) -> dict[str, np.ndarray]:
         """Raw outputs for a preprocessed ``batch (B, 3, S, S) float32``: ``{"heatmaps" (B, K, S, S),
@@ -232,14 +224,16 @@ class OnnxLandmarkDetector:
         Returns:
             :class:`Detection` in the pixel frame of ``image_rgb``.
         """
-        x, region = self.preprocess(image_rgb, bbox)
+        x, affine = self.preprocess(image_rgb, bbox)
         out = self.run(x[None])
         decoded = self.codec.decode(out["heatmaps"][0])
-        x1, y1, x2, y2 = region
-        scale = np.array([(x2 - x1) / self.input_size, (y2 - y1) / self.input_size], np.float64)
-        # pixel-centre convention: network pixel j covers original [x1 + j·s, x1 + (j+1)·s)
-        landmarks = (decoded.positions.astype(np.float64) + 0.5) * scale - 0.5 + np.array([x1, y1])
-        covariance = decoded.covariance.astype(np.float64) * np.outer(scale, scale)[None]
+        back = invert_affine(affine)  # network input -> image pixels (pixel-centre convention both sides)
+        landmarks = apply_affine(back, decoded.positions)
+        lin = back[:, :2]
+        covariance = lin[None] @ decoded.covariance.astype(np.float64) @ lin.T[None]
+        s = float(self.input_size)
+        # the input's outer pixel edges, back in the image, as edge coordinates (pixel centre + 0.5)
+        region = (apply_affine(back, np.array([[-0.5, -0.5], [s - 0.5, s - 0.5]])) + 0.5).reshape(-1)
         uncertainty = np.linalg.eigvalsh(covariance)[:, -1]
         probs = softmax(out["category_logits"][0])
         category = int(np.argmax(probs))
