@@ -124,7 +124,8 @@ def compare_runs(run_dirs: Sequence[str | Path], *, names: Sequence[str] | None 
     """
     if not run_dirs:
         raise ValueError("compare_runs: no run given")
-    paths = [Path(d) / METRICS_FILE if Path(d).is_dir() else Path(d) for d in run_dirs]
+    # a folder (existing or not) stands for its metrics.json; a .json path is the file itself
+    paths = [Path(d) if str(d).endswith(".json") and not Path(d).is_dir() else Path(d) / METRICS_FILE for d in run_dirs]
     if names is not None and len(names) != len(paths):
         raise UserError(f"compare_runs: {len(names)} names for {len(paths)} runs")
     runs = [read_metrics_json(p) for p in paths]
