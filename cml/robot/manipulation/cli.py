@@ -15,7 +15,7 @@ from cml.errors import run_cli
 from cml.robot.manipulation.analysis import analyse
 from cml.robot.manipulation.config import OracleConfig, StretchConfig, load_config
 from cml.robot.manipulation.episode import EpisodeResult, run_episode
-from cml.robot.manipulation.evaluate import FLAPS, build_world, make_perception, reset_world
+from cml.robot.manipulation.evaluate import FLAPS, build_world, episode_stream, make_perception, reset_world
 from cml.robot.manipulation.oracle import OraclePerception, category_name
 from cml.robot.manipulation.templates import Template, load_templates, template_from_landmarks, write_template
 
@@ -38,8 +38,9 @@ def manipulate(
     try:
         for seed in seeds:
             reset_world(world, state, seed, flap)
-            perception = make_perception(onnx, oracle, config, seed, sorted(templates))
-            res = run_episode(world, perception, templates, config, np.random.default_rng([seed, 2]),
+            stream = episode_stream(garment, state, seed)  # the same streams as the grid's episode
+            perception = make_perception(onnx, oracle, config, stream, sorted(templates))
+            res = run_episode(world, perception, templates, config, np.random.default_rng([*stream, 2]),
                               out_dir=out_dir / f"{garment}_{state}_{seed}")  # fmt: skip
             results.append(res)
             print(f"{garment} {state} seed {seed}: {res.outcome} after {res.steps} steps, true success "

@@ -72,13 +72,26 @@ def reset_world(world: GarmentWorld, state: str, seed: int, flap: str = "under",
     world.state = f"{state} (flap over)"
 
 
+def episode_stream(garment: str, state: str, seed: int) -> list[int]:
+    """The seed sequence of one episode's random streams: distinct per garment, state and seed, so that no two cells
+    of the grid share their oracle's or policy's random numbers (the oracle draws with ``[*stream, 1]``, the policy
+    with ``[*stream, 2]``)."""
+    states = list(GRID) + [s for s in ("flat", "hanging") if s not in GRID]
+    return [seed, list(GARMENT_TYPES).index(garment), states.index(state) if state in states else len(states)]
+
+
 def make_perception(
-    onnx: str | Path | None, oracle: OracleConfig, config: StretchConfig, seed: int, categories: Sequence[str]
+    onnx: str | Path | None,
+    oracle: OracleConfig,
+    config: StretchConfig,
+    stream: int | Sequence[int],
+    categories: Sequence[str],
 ) -> Perception:
-    """The network (``onnx`` path) or the oracle seeded by ``seed``."""
+    """The network (``onnx`` path) or the oracle with the random stream ``[*stream, 1]``."""
     if onnx is not None:
         return OnnxPerception(onnx)
-    return OraclePerception(oracle, config.view_px_per_m, np.random.default_rng([seed, 1]), categories)
+    rng = np.random.default_rng([*np.atleast_1d(stream).tolist(), 1])
+    return OraclePerception(oracle, config.view_px_per_m, rng, categories)
 
 
 #: The paper's grid: each initial state with the garments it applies to.
@@ -172,11 +185,12 @@ def run_grid(
                     for seed in seeds:
                         t0 = time.perf_counter()
                         reset_world(world, state, seed, run.flap)
-                        perception = make_perception(onnx if run.perception == "network" else None, ora, cfg, seed,
+                        stream = episode_stream(garment, state, seed)
+                        perception = make_perception(onnx if run.perception == "network" else None, ora, cfg, stream,
                                                      sorted(templates))  # fmt: skip
                         if not run.classification and run.perception == "oracle":
                             perception = replace_oracle_categories(perception)
-                        res = run_episode(world, perception, templates, cfg, np.random.default_rng([seed, 2]))
+                        res = run_episode(world, perception, templates, cfg, np.random.default_rng([*stream, 2]))
                         rec = {"run": run.name, "garment": garment, "state": state, "seed": seed, **res.summary(),
                                "wall_s": time.perf_counter() - t0, "sim_s": world.sim_time_s}  # fmt: skip
                         records.append(rec)
