@@ -93,6 +93,10 @@ def choose_landmark(
     return int(idx[int(np.argmin(totals))])
 
 
+class _NoRoom(Exception):
+    """No pull fits inside the workspace (the decision becomes ``stuck``)."""
+
+
 def _clip_pull(
     start: np.ndarray, end: np.ndarray, bounds_xy_m: tuple[np.ndarray, np.ndarray] | None, margin_m: float
 ) -> tuple[np.ndarray, str]:
@@ -133,7 +137,8 @@ def _stretch(
     z = config.plane_z_m
     if config.stretch == "directed" and len(expected_m):
         # Uncertain landmarks lie under a fold: drag the garment's far side away from where the template expects
-        # them, so the layer on top slides off the tucked flap (the flap stays on the table and unrolls).
+        # them, so that the layer on top slides off a tucked flap held by the table (in the simulator's stiff cloth
+        # the stack mostly slides as a whole instead: docs/stretching.md).
         away = centre - np.nanmean(expected_m, axis=0)
         norm = float(np.linalg.norm(away))
         if norm > 1e-6:
@@ -155,10 +160,6 @@ def _stretch(
         if np.linalg.norm(end - v) >= config.min_pull_m:
             return _xyz(v, z), _xyz(end, z), f"random stretching{note}: {reason}"
     raise _NoRoom(f"no contour vertex can be pulled {config.min_pull_m} m outward inside the workspace ({reason})")
-
-
-class _NoRoom(Exception):
-    pass
 
 
 def _recentre(
