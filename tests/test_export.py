@@ -199,3 +199,12 @@ def test_onnxruntime_matches_pytorch_paper_size(name: str, tmp_path: Path) -> No
     det = OnnxLandmarkDetector(path)
     for batch in (1, 4):
         assert_parity(model, det, batch, seed=10 + batch)
+
+
+@pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs Linux /proc (a folder no one can create files in)")
+def test_an_unwritable_place_is_a_user_error_naming_it() -> None:
+    from cml.errors import UserError
+
+    model = build_model("small", input_size=64, width_mult=0.125).eval()
+    with pytest.raises(UserError, match=r"^/proc/cml_test\.onnx: cannot write the ONNX model \("):
+        export_onnx(model, "/proc/cml_test.onnx", input_size=64)
