@@ -222,11 +222,9 @@ def run(args: argparse.Namespace) -> Path:
 
     t = time.perf_counter()
     model, kwargs = load_model(best, torch.device("cpu"))
+    test_ds = make_dataset(cfg, select_split(read_all(cfg.data), cfg.data.test_split), train=False)
     onnx_path = export_onnx(model, out / "model.onnx", input_size=int(kwargs["input_size"]),
-                            metadata={"cml.heatmap_sigma": str(float(cfg.data.sigma))})  # fmt: skip
-    test_anns = read_dataset(root, format="inlab", split="test")
-    test_ds = LandmarkDataset(test_anns, input_size=(int(kwargs["input_size"]),) * 2, bbox_enlarge=1.1,
-                              sigma=float(cfg.data.sigma))  # fmt: skip
+                            preprocess=test_ds.preprocess)  # fmt: skip
     parity = onnx_parity(model, onnx_path, test_ds)
     timings["ONNX export + parity"] = time.perf_counter() - t
     _log(f"ONNX parity: {parity}")

@@ -1,4 +1,4 @@
-"""Where the shared real-data samples live (never copied into the repository)."""
+"""Where the shared real-data samples live (never copied into the repository), and the model the project ships."""
 
 from __future__ import annotations
 
@@ -19,3 +19,14 @@ def shared_data_root() -> Path:
     if env:
         return Path(env).expanduser().resolve()
     return Path(__file__).resolve().parent.parent.parent / "shared" / "datasets"
+
+
+#: The CPU model the project ships (weights and config in one checkpoint file; see docs/model_card.md).
+SHIPPED_MODEL = Path(__file__).resolve().parent / "models" / "weights" / "cml_small_synthetic.pt"
+
+
+def shipped_model() -> Path:
+    """The shipped CPU model's checkpoint (``cml-eval``, ``cml-export`` and the robot runner use it by default);
+    ``$CML_SHIPPED_MODEL`` points the defaults at another checkpoint."""
+    env = os.environ.get("CML_SHIPPED_MODEL")
+    return Path(env).expanduser().resolve() if env else SHIPPED_MODEL

@@ -17,6 +17,7 @@ out_dir: ${hydra:runtime.output_dir}
 device: auto            # auto | cpu | cuda | cuda:N
 deterministic: true     # torch.use_deterministic_algorithms; bitwise-reproducible on CPU
 amp: true               # mixed precision (bf16/fp16 autocast) on GPU only; ignored on CPU
+init_checkpoint: null   # fine-tuning: start from these weights (a checkpoint .pt; not its optimizer or position)
 resume: null            # null | auto (newest loadable checkpoint under out_dir/checkpoints) | path/to/checkpoint.pt
 
 train:
@@ -41,5 +42,7 @@ loss:
   _target_: cml.models.losses.LandmarkCategoryLoss
   category_weight: 1.0
   attribute_weight: 20.0
-  heatmap_weight: 10.0
+  # KL of the spatial softmax (O(0.1-1) once trained; Liu & Lu's MSE of heatmap_output=gaussian took weight 10)
+  heatmap_weight: 1.0
   attribute_class_weights: [0.1, 1.0]
+  heatmap_loss: ${model.heatmap_output}

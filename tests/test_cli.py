@@ -149,7 +149,8 @@ def test_cml_eval_help_and_a_typo_in_an_override(tmp_path: Path) -> None:
     assert len(err.splitlines()) <= 4
 
 
-def test_cml_eval_without_a_model_says_so_once(synth: Path, tmp_path: Path) -> None:
+def test_cml_eval_without_a_model_says_so_once(synth: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("CML_SHIPPED_MODEL", str(tmp_path / "no_shipped_model.pt"))  # no default model to fall back on
     p = run(["cml-eval", "data=synthetic", f"data.root={synth}"], tmp_path)
     err = assert_user_error(p, "cml-eval", "give exactly one of checkpoint=PATH")
     assert err.count("\n") == 1 and err.startswith("cml-eval: error: give exactly one")  # said once, on one line

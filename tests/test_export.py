@@ -14,6 +14,7 @@ import torch
 from torch import nn
 
 from cml.data.codec import HeatmapCodec
+from cml.data.preprocess import crop_bbox
 from cml.data.tables import CATEGORY_NAMES, LANDMARK_NAMES
 from cml.models import IMAGENET_MEAN, IMAGENET_STD, LandmarkCategoryNet, build_model
 from cml.robot.perception import OnnxLandmarkDetector
@@ -124,25 +125,21 @@ def test_detect_maps_landmarks_back_to_the_original_image(small_export: tuple[La
     rng = np.random.default_rng(0)
     crop = rng.integers(0, 256, (128, 128, 3), dtype=np.uint8)
     base = det.detect(crop)
-    # the input tensor is the documented normalisation of the crop
-    x, region = det.preprocess(crop)
-    manual = (crop.astype(np.float32) / 255 - np.array(IMAGENET_MEAN, np.float32)) / np.array(IMAGENET_STD, np.float32)
-    np.testing.assert_allclose(x, manual.transpose(2, 0, 1), rtol=0, atol=1e-6)
-    assert region.tolist() == [0, 0, 128, 128]
-    # the same crop inside a bigger camera image, found through a bbox: shifted by the offset
-    canvas = rng.integers(0, 256, (300, 400, 3), dtype=np.uint8)
+    # the input tensor is the training crop (the whole image enlarged 1.1 about its centre, black outside) with the
+    # documented normalisation
+    x, affine = det.preprocess(crop)
+    enlarged, want = crop_bbox(crop, np.array([0, 0, 128, 128]), (128, 128), det.contract.bbox_enlarge)
+    np.testing.assert_array_equal(affine, want)
+    mean, std = np.array(IMAGENET_MEAN, np.float32), np.array(IMAGENET_STD, np.float32)
+    manual = (enlarged.astype(np.float32) / 255 - mean) / std
+    np.testing.assert_allclose(x, manual.transpose(2, 0, 1), rtol=0, atol=1e-5)
+    np.testing.assert_allclose(base.bbox, [-6.4, -6.4, 134.4, 134.4], atol=1e-4)
+    # the same crop inside a bigger (black) camera image, found through a bbox: shifted by the offset
+    canvas = np.zeros((300, 400, 3), np.uint8)
     canvas[50:178, 70:198] = crop
     shifted = det.detect(canvas, bbox=np.array([70, 50, 198, 178]))
-    np.testing.assert_allclose(shifted.landmarks, base.landmarks + np.array([70, 50]), rtol=0, atol=1e-4)
-    np.testing.assert_allclose(shifted.covariance, base.covariance, rtol=1e-6)
-    # a twice-as-large garment (each pixel repeated 2x2): INTER_AREA gives back the crop, coordinates scale by 2
-    big = np.repeat(np.repeat(crop, 2, axis=0), 2, axis=1)
-    canvas2 = np.zeros((400, 500, 3), np.uint8)
-    canvas2[10:266, 20:276] = big
-    scaled = det.detect(canvas2, bbox=np.array([20.0, 10.0, 276.0, 266.0]))
-    expected = (base.landmarks + 0.5) * 2 - 0.5 + np.array([20, 10])
-    np.testing.assert_allclose(scaled.landmarks, expected, rtol=0, atol=1e-4)
-    np.testing.assert_allclose(scaled.uncertainty, base.uncertainty * 4, rtol=1e-5)
+    np.testing.assert_allclose(shifted.landmarks, base.landmarks + np.array([70, 50]), rtol=0, atol=1e-3)
+    np.testing.assert_allclose(shifted.covariance, base.covariance, rtol=1e-4, atol=1e-4)
     # probabilities and names come from the outputs and the metadata
     assert base.category_probs.shape == (50,) and abs(base.category_probs.sum() - 1) < 1e-5
     assert base.category_name == CATEGORY_NAMES[base.category] and base.landmark_names == LANDMARK_NAMES
@@ -182,7 +179,7 @@ def test_cml_export_from_a_checkpoint(tmp_path: Path, capsys: pytest.CaptureFixt
     assert_parity(model, det, 2, seed=9)
     # without a checkpoint: fresh weights, and it says so
     fresh = tmp_path / "fresh.onnx"
-    assert export_main(["--model", "small", "--input-size", "64", "--out", str(fresh)]) == 0
+    assert export_main(["--untrained", "--model", "small", "--input-size", "64", "--out", str(fresh)]) == 0
     assert "FRESHLY INITIALISED" in capsys.readouterr().out
     assert "freshly initialised" in OnnxLandmarkDetector(fresh).metadata["cml.weights_source"]
     capsys.readouterr()

@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from hydra import compose, initialize_config_module
@@ -20,7 +21,10 @@ from cml.train import checkpoint as ckpt
 from cml.train.train import train
 from tests.fixtures import write_inlab_dataset
 
-EXPERIMENTS = ["demo", "df_none", "df_rotation", "df_elastic", "df_rotation_elastic", "liu_lu_df", "ctu_train"]
+EXPERIMENTS = [
+    "demo", "df_none", "df_rotation", "df_elastic", "df_rotation_elastic", "liu_lu_df", "ctu_train", "synthetic_long",
+    "inlab_finetune", "ctu_finetune",
+]  # fmt: skip
 VENV_BIN = Path(sys.executable).parent
 
 
@@ -47,9 +51,12 @@ def test_every_experiment_composes(experiment: str) -> None:
     cfg = compose_cfg([f"experiment={experiment}", "out_dir=/tmp/unused"])
     assert cfg.task_name == experiment
     assert cfg.model._target_ == "cml.models.build_model"
-    # paper defaults; the CPU demo trains faster (lr 1e-3) because it has minutes, not 50 epochs
-    assert cfg.optim.optimizer.lr == pytest.approx(1e-3 if experiment == "demo" else 2e-4)
-    assert cfg.optim.scheduler.step_size == 5 and cfg.optim.scheduler.gamma == pytest.approx(0.8)
+    # paper defaults; the CPU runs train faster (lr 1e-3 from scratch, 3e-4 fine-tuning) because they have minutes
+    # or an hour, not 50 epochs over 200k images
+    cpu_lr = {"demo": 1e-3, "synthetic_long": 1e-3, "inlab_finetune": 3e-4, "ctu_finetune": 3e-4}
+    assert cfg.optim.optimizer.lr == pytest.approx(cpu_lr.get(experiment, 2e-4))
+    if experiment not in cpu_lr or experiment == "demo":
+        assert cfg.optim.scheduler.step_size == 5 and cfg.optim.scheduler.gamma == pytest.approx(0.8)
     assert list(cfg.train.stages) == ["landmarks", "whole"]
     if experiment.startswith("df_"):
         assert cfg.model.name == "cml_vgg16_orn" and cfg.model.input_size == 224 and cfg.data.format == "deepfashion"
@@ -76,13 +83,15 @@ def test_two_step_train_writes_checkpoints_and_tensorboard(tiny_data: Path, tmp_
     acc.Reload()
     assert "val/ne_avg" in acc.Tags()["scalars"] and "val/landmarks" in acc.Tags()["images"]
     assert json.loads((out / "data_report.json").read_text())["bad"] == 0
-    # the exported model carries the training sigma, so the robot-side uncertainty uses the same window
+    # the exported model carries the training contract (sigma in heatmap pixels, heatmap size at the model's
+    # stride 4), so the robot-side uncertainty uses the same window
     from cml.robot.perception import OnnxLandmarkDetector
     from cml.train.cli import export_main
 
     assert export_main(["--checkpoint", str(out / "checkpoints" / "last.pt"), "--out", str(tmp_path / "m.onnx")]) == 0
     det = OnnxLandmarkDetector(tmp_path / "m.onnx")
-    assert det.input_size == 64 and det.heatmap_sigma == cfg.data.sigma == 3.0 and det.codec.cov_radius == 9
+    assert det.input_size == 64 and det.contract.heatmap_size == 16
+    assert det.heatmap_sigma == cfg.data.sigma / 4 and det.codec.cov_radius == int(np.ceil(3 * cfg.data.sigma / 4))
 
 
 def _train_cmd(root: Path, out: Path, *extra: str) -> list[str]:

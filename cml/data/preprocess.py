@@ -88,6 +88,8 @@ class Preprocess:
     std: tuple[float, float, float] = IMAGE_STD
 
     def __post_init__(self) -> None:
+        if self.heatmap_size is None:  # one spelling of "the input resolution", so contracts compare equal
+            object.__setattr__(self, "heatmap_size", int(self.input_size))
         if int(self.input_size) <= 0:
             raise ValueError(f"Preprocess: input_size must be positive, got {self.input_size}")
         if not self.bbox_enlarge > 0:

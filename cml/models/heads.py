@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from typing import Final
 
+import torch
 from torch import Tensor, nn
 
 from cml.data.tables import NUM_LANDMARKS
@@ -41,19 +42,34 @@ class LandmarkBranch(nn.Module):
         width_mult: scales every width (rounded to a multiple of 4, at least 4).
         batch_norm: batch norm after each hidden convolution.
         num_landmarks: heatmaps out.
+        up_stages: how many of the three ×2 stages to build (3: heatmaps at the input resolution, as Liu & Lu;
+            1: at a quarter of it, ``H/4 x W/4``, the resolution most keypoint networks regress).
+        coords: append two channels holding each cell's normalised ``(x, y)`` in [-1, 1] to the features
+            (CoordConv): convolutions alone know absolute position only through the zero padding, and a landmark's
+            layout prior (the left collar is up and to the left) is about absolute position.
     """
 
     def __init__(
-        self, in_channels: int, *, width_mult: float = 1.0, batch_norm: bool = True, num_landmarks: int = NUM_LANDMARKS
+        self,
+        in_channels: int,
+        *,
+        width_mult: float = 1.0,
+        batch_norm: bool = True,
+        num_landmarks: int = NUM_LANDMARKS,
+        up_stages: int = len(LANDMARK_UP_STAGES),
+        coords: bool = False,
     ) -> None:
         super().__init__()
+        self.coords = bool(coords)
+        if not 0 <= up_stages <= len(LANDMARK_UP_STAGES):
+            raise ValueError(f"up_stages must be in [0, {len(LANDMARK_UP_STAGES)}], got {up_stages}")
         layers: list[nn.Module] = []
-        c = in_channels
+        c = in_channels + (2 if self.coords else 0)
         for kernel, width in LANDMARK_STEM:
             w = scaled_width(width, width_mult, 4)
             layers.append(ConvBNReLU(c, w, kernel, batch_norm=batch_norm))
             c = w
-        for widths in LANDMARK_UP_STAGES:
+        for widths in LANDMARK_UP_STAGES[:up_stages]:
             w = scaled_width(widths[0], width_mult, 4)
             layers.append(_up2(c, w, batch_norm=batch_norm))
             c = w
@@ -63,9 +79,15 @@ class LandmarkBranch(nn.Module):
                 c = w
         self.body = nn.Sequential(*layers)
         self.to_heatmaps = nn.Conv2d(c, num_landmarks, 1)
-        self.upsampling = 2 ** len(LANDMARK_UP_STAGES)
+        self.upsampling = 2**up_stages
 
     def forward(self, features: Tensor) -> Tensor:
+        if self.coords:
+            b, _, h, w = features.shape
+            ys = torch.linspace(-1.0, 1.0, h, dtype=features.dtype, device=features.device)
+            xs = torch.linspace(-1.0, 1.0, w, dtype=features.dtype, device=features.device)
+            grid = torch.stack([xs[None, :].expand(h, w), ys[:, None].expand(h, w)])  # (2, h, w): x, y
+            features = torch.cat([features, grid[None].expand(b, 2, h, w)], dim=1)
         out: Tensor = self.to_heatmaps(self.body(features))
         return out
 

@@ -40,7 +40,10 @@ INPUT_MULTIPLE: Final[int] = 32
 MODEL_CONFIGS: Final[dict[str, dict[str, Any]]] = {
     "cml_vgg16_orn": {"orientations": 4, "width_mult": 1.0, "input_size": 224},
     "liu_lu_vgg16": {"orientations": 1, "width_mult": 1.0, "input_size": 224},
-    "small": {"orientations": 4, "width_mult": 0.25, "input_size": 128, "landmark_width_mult": 1.0},
+    "small": {
+        "orientations": 4, "width_mult": 0.25, "input_size": 128, "landmark_width_mult": 1.0, "heatmap_stride": 4,
+        "landmark_coords": True,
+    },
 }
 
 #: What the landmark branch's maps are (see :class:`LandmarkCategoryNet`).
@@ -85,6 +88,8 @@ class LandmarkCategoryNet(nn.Module):
         dropout: float = 0.5,
         landmark_width_mult: float | None = None,
         heatmap_output: str = "spatial_softmax",
+        heatmap_stride: int = 1,
+        landmark_coords: bool = False,
         name: str = "custom",
     ) -> None:
         super().__init__()
@@ -93,6 +98,8 @@ class LandmarkCategoryNet(nn.Module):
         if heatmap_output not in HEATMAP_OUTPUTS:
             raise ValueError(f"heatmap_output must be one of {HEATMAP_OUTPUTS}, got {heatmap_output!r}")
         landmark_width = float(width_mult if landmark_width_mult is None else landmark_width_mult)
+        if heatmap_stride not in (1, 2, 4):
+            raise ValueError(f"heatmap_stride must be 1, 2 or 4, got {heatmap_stride}")
         self.config: dict[str, Any] = {
             "name": name,
             "num_categories": int(num_categories),
@@ -105,6 +112,8 @@ class LandmarkCategoryNet(nn.Module):
             "dropout": float(dropout),
             "landmark_width_mult": landmark_width,
             "heatmap_output": heatmap_output,
+            "heatmap_stride": int(heatmap_stride),
+            "landmark_coords": bool(landmark_coords),
         }
         self.heatmap_output = heatmap_output
         self.input_size = int(input_size)
@@ -113,7 +122,10 @@ class LandmarkCategoryNet(nn.Module):
             orientations=orientations, width_mult=width_mult, batch_norm=batch_norm, averaged=averaged
         )
         c4 = self.backbone.out_channels
-        self.landmark_branch = LandmarkBranch(c4, width_mult=landmark_width, batch_norm=batch_norm)
+        up_stages = {1: 3, 2: 2, 4: 1}[int(heatmap_stride)]
+        self.landmark_branch = LandmarkBranch(
+            c4, width_mult=landmark_width, batch_norm=batch_norm, up_stages=up_stages, coords=landmark_coords
+        )
         self.attention = AttentionBranch(
             c4, heatmap_stride=self.landmark_branch.upsampling, width_mult=width_mult, batch_norm=batch_norm
         )
@@ -191,7 +203,8 @@ class LandmarkCategoryNet(nn.Module):
 
     # -- forward ---------------------------------------------------------------------------------------------------
     def forward_features(self, x: Tensor) -> dict[str, Tensor]:
-        """``x (B, 3, H, W) -> {"features" (B, C4, H/8, W/8) aligned conv4_3, "heatmaps" (B, 8, H, W)}``."""
+        """``x (B, 3, H, W) -> {"features" (B, C4, H/8, W/8) aligned conv4_3, "heatmaps" (B, 8, H/s, W/s)}`` with
+        ``s`` the heatmap stride."""
         if x.ndim != 4 or x.shape[1] != 3:
             raise ValueError(f"LandmarkCategoryNet expects images (B, 3, H, W), got {tuple(x.shape)}")
         if x.shape[-1] % INPUT_MULTIPLE or x.shape[-2] % INPUT_MULTIPLE:
@@ -231,7 +244,8 @@ def build_model(
 
     ``width_mult``, ``input_size`` and ``orientations`` default to the named configuration's values (for the paper
     network ``cml_vgg16_orn``: 1.0, 224, 4; ``small``: 0.25, 128, 4; ``liu_lu_vgg16``: 1.0, 224, 1); a value given
-    here overrides it (``small`` also sets ``landmark_width_mult=1.0``). Other keyword arguments go to
+    here overrides it (``small`` also sets ``landmark_width_mult=1.0``, ``heatmap_stride=4``,
+    ``landmark_coords=True``). Other keyword arguments go to
     :class:`LandmarkCategoryNet` (``batch_norm``, ``averaged``, ``dropout``, ``landmark_width_mult``,
     ``heatmap_output``).
 
@@ -246,7 +260,8 @@ def build_model(
     """
     if name not in MODEL_CONFIGS:
         raise ValueError(f"build_model: unknown model {name!r}; known: {', '.join(MODEL_CONFIGS)}")
-    allowed = {"batch_norm", "averaged", "dropout", "landmark_width_mult", "heatmap_output"}
+    allowed = {"batch_norm", "averaged", "dropout", "landmark_width_mult", "heatmap_output", "heatmap_stride",
+               "landmark_coords"}  # fmt: skip
     unknown = set(kwargs) - allowed
     if unknown:
         raise ValueError(f"build_model: unknown arguments {sorted(unknown)}; allowed extras: {sorted(allowed)}")
@@ -254,10 +269,11 @@ def build_model(
     for key, value in (("width_mult", width_mult), ("input_size", input_size), ("orientations", orientations)):
         if value is not None:
             cfg[key] = value
-    if kwargs.get("landmark_width_mult") is None:
-        kwargs.pop("landmark_width_mult", None)  # the named configuration's value, else width_mult
-    else:
-        cfg.pop("landmark_width_mult", None)
+    for key in ("landmark_width_mult", "heatmap_stride", "landmark_coords"):
+        if kwargs.get(key) is None:
+            kwargs.pop(key, None)  # the named configuration's value, else the constructor's default
+        else:
+            cfg.pop(key, None)
     if name == "liu_lu_vgg16" and cfg["orientations"] != 1:
         raise ValueError(f"build_model: liu_lu_vgg16 is the plain VGG (orientations=1), got {cfg['orientations']}")
     return LandmarkCategoryNet(

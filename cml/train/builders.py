@@ -16,7 +16,7 @@ from cml.data.readers import read_dataset
 from cml.data.schema import Annotation
 from cml.data.transforms import build_augment
 from cml.errors import MissingPathError, UserError
-from cml.models.network import LandmarkCategoryNet
+from cml.models.network import MODEL_CONFIGS, LandmarkCategoryNet
 
 
 def resolve_path(path: str | Path) -> Path:
@@ -35,13 +35,24 @@ def read_all(data_cfg: DictConfig, report: ProblemReport | None = None) -> list[
     if not root.exists():
         hint = missing_hint(data_cfg)
         raise MissingPathError(f"dataset root {root} does not exist (data.root={data_cfg.root}); {hint}")
-    return read_dataset(
+    annotations = read_dataset(
         root,
         format=data_cfg.format,
         left_right=data_cfg.get("left_right"),
         report=report,
         on_error=data_cfg.get("on_error", "raise"),
     )
+    return filter_images(annotations, data_cfg.get("include"), data_cfg.get("exclude"))
+
+
+def filter_images(
+    annotations: list[Annotation], include: Any = None, exclude: Any = None
+) -> list[Annotation]:
+    """Keep the records whose image file name is in ``include`` (all when None) and not in ``exclude``
+    (``data.include`` / ``data.exclude``: how k-fold runs train without the images they are scored on)."""
+    keep = None if include is None else {str(n) for n in include}
+    drop = set() if exclude is None else {str(n) for n in exclude}
+    return [a for a in annotations if (keep is None or a.image_path.name in keep) and a.image_path.name not in drop]
 
 
 def render_command(data_cfg: DictConfig) -> list[str] | None:
@@ -114,7 +125,9 @@ def make_dataset(
     """A :class:`LandmarkDataset` at the model's input size; augmentation only for training."""
     data_cfg = data_cfg if data_cfg is not None else cfg.data
     size = int(cfg.model.input_size)
-    hm = int(data_cfg.get("heatmap_size") or size)
+    stride = int(cfg.model.get("heatmap_stride") or MODEL_CONFIGS.get(str(cfg.model.get("name")), {}).get(
+        "heatmap_stride", 1))  # fmt: skip
+    hm = int(data_cfg.get("heatmap_size") or size // stride)
     augment = None
     bbox_jitter = 0.0
     if train:
@@ -131,7 +144,7 @@ def make_dataset(
         annotations,
         input_size=(size, size),
         heatmap_size=(hm, hm),
-        sigma=float(data_cfg.sigma),
+        sigma=float(data_cfg.sigma) * hm / size,  # data.sigma is in input pixels
         bbox_enlarge=float(data_cfg.bbox_enlarge),
         augment=augment,
         bbox_jitter=bbox_jitter,

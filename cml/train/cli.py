@@ -148,14 +148,17 @@ def eval_main(argv: Sequence[str] | None = None) -> int:
 
 
 def export_main(argv: Sequence[str] | None = None) -> int:
-    """``cml-export``: write an ONNX model from a checkpoint, or from fresh weights of ``--model``."""
+    """``cml-export``: write an ONNX model from a checkpoint (by default the shipped CPU model), or from fresh
+    weights of ``--model`` with ``--untrained``."""
     from cml.data.tables import NUM_CATEGORIES
     from cml.models.network import MODEL_CONFIGS
     from cml.train.export import DEFAULT_OPSET
 
     parser = argparse.ArgumentParser(prog="cml-export", description="Export the landmark + category network to ONNX.")
-    parser.add_argument("--checkpoint", type=Path, default=None, help="training checkpoint (dict: model, config)")
-    parser.add_argument("--model", default="cml_vgg16_orn", choices=sorted(MODEL_CONFIGS), help="without checkpoint")
+    parser.add_argument("--checkpoint", type=Path, default=None,
+                        help="training checkpoint (dict: model, config); default: the shipped CPU model")  # fmt: skip
+    parser.add_argument("--untrained", action="store_true", help="export freshly initialised weights of --model")
+    parser.add_argument("--model", default="cml_vgg16_orn", choices=sorted(MODEL_CONFIGS), help="with --untrained")
     parser.add_argument("--num-categories", type=int, default=NUM_CATEGORIES)
     parser.add_argument("--num-attributes", type=int, default=0)
     parser.add_argument("--width-mult", type=float, default=None)
@@ -169,16 +172,24 @@ def export_main(argv: Sequence[str] | None = None) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
+    from cml.data.preprocess import Preprocess
     from cml.models.network import build_model
-    from cml.train.export import export_onnx, heatmap_sigma_of, load_checkpoint_model
+    from cml.paths import shipped_model
+    from cml.train.export import contract_of, export_onnx, load_checkpoint_model
 
     extra: dict[str, str] = {}
+    contract: Preprocess | None = None
+    if args.checkpoint is not None and args.untrained:
+        raise UserError("give --checkpoint or --untrained, not both")
+    if args.checkpoint is None and not args.untrained:
+        if not shipped_model().is_file():
+            raise UserError(f"no --checkpoint given and the shipped model {shipped_model()} is missing; "
+                            "pass --checkpoint PATH, or --untrained for fresh weights")  # fmt: skip
+        args.checkpoint = shipped_model()
     if args.checkpoint is not None:
         model, _ = load_checkpoint_model(args.checkpoint)
         extra["cml.weights_source"] = f"checkpoint:{args.checkpoint.name}"
-        sigma = heatmap_sigma_of(args.checkpoint)
-        if sigma is not None:
-            extra["cml.heatmap_sigma"] = str(sigma)
+        contract = contract_of(args.checkpoint, model)
         source = f"weights from {args.checkpoint}"
     else:
         model = build_model(
@@ -192,8 +203,10 @@ def _export(args: argparse.Namespace) -> int:
         extra["cml.weights_source"] = "freshly initialised (no checkpoint)"
         source = "FRESHLY INITIALISED weights (no --checkpoint given): the outputs are meaningless until trained"
     size = args.input_size or model.input_size
+    if contract is not None and contract.input_size != size:
+        contract = None  # exported at another size than trained: training defaults at that size
     out = export_onnx(model, args.out, input_size=size, external_data=args.external_data, metadata=extra,
-                      opset=args.opset)  # fmt: skip
+                      opset=args.opset, preprocess=contract)  # fmt: skip
     where = f"weights in {out.name}.data beside it" if args.external_data else "weights inside the file"
     print(f"wrote {out} ({model.config['name']}, input {size}x{size}, {where}); {source}")
     return 0

@@ -20,14 +20,16 @@ from torch.utils.data import DataLoader
 from cml import metrics as M
 from cml.data.codec import HeatmapCodec
 from cml.data.dataset import LandmarkDataset, collate_skip, item_image, record_skipped
-from cml.data.errors import ProblemReport
+from cml.data.errors import DataError, ProblemReport
+from cml.data.preprocess import Preprocess, apply_affine, crop_affine
 from cml.data.schema import Annotation
 from cml.data.tables import CATEGORY_NAMES, FLIP_INDICES, IMAGE_MEAN, IMAGE_STD, NO_CATEGORY
 from cml.errors import UserError
-from cml.models.network import MODEL_CONFIGS, LandmarkCategoryNet
+from cml.models.network import LandmarkCategoryNet
+from cml.paths import shipped_model
 from cml.train.builders import dataset_label, make_dataset, read_all, resolve_device, select_split
 from cml.train.config_checks import check_eval_config
-from cml.train.export import load_checkpoint_model
+from cml.train.export import contract_of, load_checkpoint_model
 from cml.train.figures import overlay_gallery, plot_confusion_matrix
 from cml.train.metrics_file import build_metrics, write_metrics_json
 from cml.train.result_tables import accuracy_table_markdown, ne_table_markdown
@@ -70,20 +72,6 @@ def torch_forward(model: nn.Module, device: torch.device) -> Forward:
     return run
 
 
-def onnx_forward(path: str | Path) -> Forward:
-    """A forward function over an exported ONNX model, through onnxruntime."""
-    from cml.robot.perception import OnnxLandmarkDetector
-
-    return _detector_forward(OnnxLandmarkDetector(path))
-
-
-def _detector_forward(detector: OnnxLandmarkDetector) -> Forward:
-    def run(images: torch.Tensor) -> dict[str, np.ndarray]:
-        return detector.run(images.numpy())
-
-    return run
-
-
 def predict(
     forward: Forward, loader: DataLoader, codec: HeatmapCodec, report: ProblemReport | None = None
 ) -> Predictions:
@@ -110,6 +98,44 @@ def predict(
     return Predictions(
         landmarks=cat["lm"], true=cat["true"], visible=cat["vis"], confidence=cat["conf"], uncertainty=cat["unc"],
         logits=cat["logits"], category=cat["cat"].astype(np.int64), index=cat["idx"], input_size=codec.input_size,
+    )  # fmt: skip
+
+
+def predict_detector(
+    detector: OnnxLandmarkDetector, ds: LandmarkDataset, report: ProblemReport | None = None
+) -> Predictions:
+    """Score an exported model as the robot runs it: :meth:`OnnxLandmarkDetector.detect` on each raw image and its
+    bbox, the predictions mapped into the dataset's crop frame (the same contract) so NE is comparable with
+    :func:`predict` on the same dataset."""
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("lm", "true", "vis", "conf", "unc", "logits", "cat", "idx")}
+    for i in range(len(ds)):
+        try:
+            _, true, visible, _, sample = ds.prepare(i)
+        except DataError as err:
+            if ds.on_error == "raise":
+                raise
+            if report is not None:
+                where, _, problem = str(err).partition(": ")
+                report.error(where, problem)
+            continue
+        det = detector.detect(sample.image, sample.bbox)
+        affine = crop_affine(sample.bbox, ds.input_size, ds.bbox_enlarge)
+        lin = affine[:, :2]
+        cov = lin[None] @ det.covariance.astype(np.float64) @ lin.T[None]
+        parts["lm"].append(apply_affine(affine, det.landmarks).astype(np.float32)[None])
+        parts["conf"].append(det.confidence[None])
+        parts["unc"].append(np.linalg.eigvalsh(cov)[:, -1].astype(np.float32)[None])
+        parts["logits"].append(np.log(np.maximum(det.category_probs, 1e-30)).astype(np.float32)[None])
+        parts["true"].append(true[None])
+        parts["vis"].append(visible.astype(np.float32)[None])
+        parts["cat"].append(np.array([sample.category]))
+        parts["idx"].append(np.array([i]))
+    if not parts["lm"]:
+        raise UserError("no sample could be evaluated (every sample was skipped or the set is empty)")
+    cat = {k: np.concatenate(v) for k, v in parts.items()}
+    return Predictions(
+        landmarks=cat["lm"], true=cat["true"], visible=cat["vis"], confidence=cat["conf"], uncertainty=cat["unc"],
+        logits=cat["logits"], category=cat["cat"].astype(np.int64), index=cat["idx"], input_size=ds.input_size,
     )  # fmt: skip
 
 
@@ -196,17 +222,27 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
         UserError: for a bad config value or file, a split with no usable sample, or (after the artefacts are
             written) when more than ``cfg.max_skipped`` of the split could not be evaluated.
     """
+    if not cfg.get("checkpoint") and not cfg.get("onnx") and shipped_model().is_file():
+        print(f"cml-eval: no checkpoint or onnx given: evaluating the shipped model {shipped_model()}")
+        cfg = OmegaConf.merge(cfg, {"checkpoint": str(shipped_model())})  # type: ignore[assignment]
     check_eval_config(cfg)
     device = resolve_device(cfg.device)
-    forward, input_size, source = _load_forward(cfg, device)
-    cfg = OmegaConf.merge(cfg, {"model": {"input_size": input_size}})  # type: ignore[assignment]
+    scorer, contract, source = _load_forward(cfg, device)
+    # the model's own contract (crop, heatmap size, sigma and type), whatever the data config says
+    stride = contract.input_size // int(contract.heatmap_size or contract.input_size)
+    cfg = OmegaConf.merge(cfg, {  # type: ignore[assignment]
+        "model": {"input_size": contract.input_size, "heatmap_output": contract.heatmap_output,
+                  "heatmap_stride": stride},
+        "data": {"sigma": contract.heatmap_sigma * stride, "bbox_enlarge": contract.bbox_enlarge,
+                 "heatmap_size": None},  # data.sigma in input pixels
+    })  # fmt: skip
     report = ProblemReport()
     anns = select_split(read_all(cfg.data, report), cfg.split)
     if not anns:
         raise UserError(_no_samples(cfg, report))
     ds = make_dataset(cfg, anns, train=False)
     try:
-        pred = predict(forward, make_loader(ds, int(cfg.batch_size)), ds.codec, report)
+        pred = scorer(ds, report)
     except UserError as err:
         raise UserError(f"{_no_samples(cfg, report)} ({err})") from err
     target_sets: list[tuple[int, ...]] | None = None
@@ -234,12 +270,20 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     return metrics
 
 
-def _load_forward(cfg: DictConfig, device: torch.device) -> tuple[Forward, int, Path]:
-    """The forward function of ``cfg.checkpoint`` or ``cfg.onnx``, its input size, and the file it came from."""
+Scorer = Callable[[LandmarkDataset, ProblemReport], Predictions]
+
+
+def _load_forward(cfg: DictConfig, device: torch.device) -> tuple[Scorer, Preprocess, Path]:
+    """How to predict with ``cfg.checkpoint`` (batched tensors) or ``cfg.onnx`` (the robot runner's ``detect`` on
+    raw images), its preprocessing contract, and its file."""
     if cfg.checkpoint:
-        model, kwargs = load_model(cfg.checkpoint, device)
-        input_size = int(kwargs.get("input_size") or MODEL_CONFIGS[kwargs["name"]]["input_size"])
-        return torch_forward(model, device), input_size, Path(cfg.checkpoint)
+        model, _ = load_model(cfg.checkpoint, device)
+        forward = torch_forward(model, device)
+
+        def run_torch(ds: LandmarkDataset, report: ProblemReport) -> Predictions:
+            return predict(forward, make_loader(ds, int(cfg.batch_size)), ds.codec, report)
+
+        return run_torch, contract_of(cfg.checkpoint, model), Path(cfg.checkpoint)
     from cml.robot.perception import OnnxLandmarkDetector
 
     try:
@@ -249,7 +293,10 @@ def _load_forward(cfg: DictConfig, device: torch.device) -> tuple[Forward, int, 
     except Exception as err:  # onnxruntime's own errors (protobuf parsing, ...) have no common base class
         detail = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
         raise UserError(f"{cfg.onnx}: not a readable ONNX model ({detail[:200]})") from err
-    return _detector_forward(detector), detector.input_size, Path(cfg.onnx)
+    def run_detector(ds: LandmarkDataset, report: ProblemReport) -> Predictions:
+        return predict_detector(detector, ds, report)
+
+    return run_detector, detector.contract, Path(cfg.onnx)
 
 
 def _no_samples(cfg: DictConfig, report: ProblemReport) -> str:

@@ -9,8 +9,10 @@ data-dependent ``ArgMax`` + ``GatherElements``.
 The contract lives in the model's ``metadata_props`` (all values strings, lists as JSON), read back by
 :class:`cml.robot.perception.OnnxLandmarkDetector`:
 
-``cml.contract_version``, ``cml.model_name``, ``cml.model_config`` (JSON), ``cml.input_size`` (square side px),
-``cml.mean`` / ``cml.std`` (JSON, RGB on [0, 1]), ``cml.pixel_scale`` (``1/255``), ``cml.preprocess`` (in words),
+``cml.contract_version``, ``cml.model_name``, ``cml.model_config`` (JSON), the training contract of
+:class:`cml.data.preprocess.Preprocess` (``cml.input_size`` square side px, ``cml.bbox_enlarge``, ``cml.crop``,
+``cml.mean`` / ``cml.std`` JSON RGB on [0, 1], ``cml.heatmap_sigma``, ``cml.heatmap_output``, ``cml.heatmap_size``),
+``cml.pixel_scale`` (``1/255``), ``cml.preprocess`` (in words),
 ``cml.landmark_names`` (JSON, :data:`cml.data.tables.LANDMARK_NAMES`), ``cml.category_names`` (JSON),
 ``cml.num_attributes``, ``cml.outputs`` (JSON), ``cml.weights`` (``inside`` or ``external:<file>``).
 """
@@ -29,19 +31,23 @@ import onnx
 import torch
 from torch import Tensor, nn
 
+from cml.data.preprocess import DEFAULT_BBOX_ENLARGE, DEFAULT_HEATMAP_SIGMA, Preprocess
 from cml.data.tables import CATEGORY_NAMES, LANDMARK_NAMES, NUM_CATEGORIES
 from cml.errors import UserError
-from cml.models.network import IMAGENET_MEAN, IMAGENET_STD, LandmarkCategoryNet, build_model
+from cml.models.network import LandmarkCategoryNet, build_model
 from cml.models.orconv import to_plain_modules
 from cml.train.checkpoint import read_checkpoint_file
 
-CONTRACT_VERSION: Final[str] = "1"
+#: 2: the crop (bbox enlargement, bilinear, black border) and the heatmap sigma and type are recorded.
+CONTRACT_VERSION: Final[str] = "2"
 INPUT_NAME: Final[str] = "image"
 DEFAULT_OPSET: Final[int] = 17
 PREPROCESS: Final[str] = (
-    "crop the garment bounding box (or take the whole image), resize it to input_size x input_size without keeping "
-    "the aspect ratio (cv2 INTER_AREA when shrinking, INTER_LINEAR when enlarging; pixel-centre convention), RGB, "
-    "scale by 1/255, subtract mean and divide by std per channel, NCHW float32"
+    "enlarge the garment bounding box (or the whole image) about its centre by bbox_enlarge, warp it onto "
+    "input_size x input_size with one affine map (bilinear, black outside the image, pixel-centre convention, aspect "
+    "ratio not kept), RGB, scale by 1/255, subtract mean and divide by std per channel, NCHW float32; decode each "
+    "heatmap (a spatial softmax first when heatmap_output is spatial_softmax) and map it back through the inverse "
+    "affine (cml.data.preprocess.Preprocess)"
 )
 
 
@@ -66,8 +72,19 @@ def output_names(model: LandmarkCategoryNet) -> list[str]:
     return names
 
 
-def contract_metadata(model: LandmarkCategoryNet, input_size: int) -> dict[str, str]:
-    """The preprocessing/semantics contract written into ``metadata_props`` (see the module docstring)."""
+def contract_metadata(
+    model: LandmarkCategoryNet, input_size: int, preprocess: Preprocess | None = None
+) -> dict[str, str]:
+    """The preprocessing/semantics contract written into ``metadata_props`` (see the module docstring).
+
+    ``preprocess`` defaults to the training defaults at ``input_size`` with the model's map type.
+    """
+    if preprocess is None:
+        preprocess = Preprocess(
+            input_size=input_size, heatmap_output=str(model.config.get("heatmap_output", "gaussian"))
+        )
+    if preprocess.input_size != input_size:
+        raise ValueError(f"export: preprocess.input_size {preprocess.input_size} != input_size {input_size}")
     num_categories = model.config["num_categories"]
     categories = (
         list(CATEGORY_NAMES) if num_categories == NUM_CATEGORIES else [f"class_{i}" for i in range(num_categories)]
@@ -76,9 +93,7 @@ def contract_metadata(model: LandmarkCategoryNet, input_size: int) -> dict[str, 
         "cml.contract_version": CONTRACT_VERSION,
         "cml.model_name": str(model.config.get("name", "custom")),
         "cml.model_config": json.dumps(model.config, sort_keys=True),
-        "cml.input_size": str(int(input_size)),
-        "cml.mean": json.dumps(list(IMAGENET_MEAN)),
-        "cml.std": json.dumps(list(IMAGENET_STD)),
+        **preprocess.to_metadata(),
         "cml.pixel_scale": "1/255",
         "cml.preprocess": PREPROCESS,
         "cml.landmark_names": json.dumps(list(LANDMARK_NAMES)),
@@ -96,6 +111,7 @@ def export_onnx(
     external_data: bool = False,
     metadata: Mapping[str, str] | None = None,
     opset: int = DEFAULT_OPSET,
+    preprocess: Preprocess | None = None,
 ) -> Path:
     """Export ``model`` to ONNX with dynamic batch and the preprocessing contract; runs the full ONNX check.
 
@@ -107,6 +123,9 @@ def export_onnx(
         metadata: extra ``metadata_props`` (string values); they override the contract's keys of the same name
             (e.g. ``cml.category_names`` for a dataset with its own classes).
         opset: ONNX opset.
+        preprocess: the training contract (crop, normalisation, heatmap sigma and type) the runner must follow;
+            default: the training defaults at ``input_size`` (:class:`cml.data.preprocess.Preprocess`). Always
+            recorded, so any export decodes as its training did.
 
     Returns:
         The written path.
@@ -143,7 +162,7 @@ def export_onnx(
                 do_constant_folding=True,
             )
         proto = onnx.load(str(raw))
-    props = contract_metadata(model, input_size)
+    props = contract_metadata(model, input_size, preprocess)
     data_name = path.name + ".data"
     props["cml.weights"] = f"external:{data_name}" if external_data else "inside"
     props.update(extra)
@@ -215,9 +234,18 @@ def load_checkpoint_model(path: str | Path) -> tuple[LandmarkCategoryNet, dict[s
     return model.eval(), kwargs
 
 
-def heatmap_sigma_of(path: str | Path) -> float | None:
-    """The Gaussian sigma (heatmap pixels) a checkpoint was trained with (``config.data.sigma``), if recorded."""
+def contract_of(path: str | Path, model: LandmarkCategoryNet) -> Preprocess:
+    """The preprocessing contract a checkpoint was trained with: its ``config.data`` sigma, bbox enlargement and
+    heatmap size, the model's input size and map type (training defaults where the config lacks a value)."""
     ckpt = read_checkpoint_file(path)
     data = (ckpt.get("config") or {}).get("data") if isinstance(ckpt, dict) else None
-    sigma = data.get("sigma") if isinstance(data, dict) else None
-    return float(sigma) if sigma is not None else None
+    data = data if isinstance(data, dict) else {}
+    size = int(model.input_size)
+    return Preprocess(
+        input_size=size,
+        bbox_enlarge=float(data.get("bbox_enlarge") or DEFAULT_BBOX_ENLARGE),
+        # config.data.sigma is in input pixels; the contract's sigma in heatmap pixels
+        heatmap_sigma=float(data.get("sigma") or DEFAULT_HEATMAP_SIGMA) / int(model.config.get("heatmap_stride", 1)),
+        heatmap_output=str(model.config.get("heatmap_output", "gaussian")),
+        heatmap_size=size // int(model.config.get("heatmap_stride", 1)),
+    )

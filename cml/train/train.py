@@ -236,6 +236,8 @@ def _train(cfg: DictConfig, out_dir: Path, device: torch.device, info: DistInfo)
     if resume_blob is not None:
         model.load_state_dict(resume_blob["model"])
         state = TrainState(**resume_blob["state"])
+    elif cfg.get("init_checkpoint"):
+        _load_init_weights(model, Path(str(cfg.init_checkpoint)))
     start = time.monotonic()
     run = _Run(cfg, out_dir, device, info, model, loss_fn, train_ds, val_ds, report, state,
                LoopSettings.from_config(cfg, device, start), start)  # fmt: skip
@@ -259,6 +261,19 @@ def _train(cfg: DictConfig, out_dir: Path, device: torch.device, info: DistInfo)
     if stop_reason:
         result["stopped"] = 1.0
     return result
+
+
+def _load_init_weights(model: nn.Module, path: Path) -> None:
+    """Start from another run's weights (fine-tuning): the model only, not its optimizer or position."""
+    blob = ckpt.read_checkpoint_file(path)
+    state = blob.get("model") if isinstance(blob, dict) else None
+    if not isinstance(state, dict):
+        raise UserError(f"init_checkpoint={path}: not a cml checkpoint (no 'model' weights)")
+    try:
+        model.load_state_dict(state)
+    except RuntimeError as err:
+        first = str(err).strip().splitlines()[0]
+        raise UserError(f"init_checkpoint={path}: its weights do not fit the configured model ({first})") from err
 
 
 def _configure_determinism(cfg: DictConfig, device: torch.device, info: DistInfo) -> None:

@@ -6,9 +6,12 @@ left_right: wearer      # the published set labels the wearer's left; swapped to
 train_split: null
 val_split: val
 test_split: val
-heatmap_size: ${model.input_size}
-sigma: 3.0
+heatmap_size: null      # heatmap side px; null: the model's input_size / heatmap_stride
+sigma: 6.0              # heatmap Gaussian sigma in input pixels (1.5 heatmap px at stride 4)
 bbox_enlarge: 1.1
 on_error: skip
 swap_if_better: true    # score both left/right orders per image, keep the lower (the original evaluation)
 cross_dataset: true     # category top-k with logits masked to the categories this set can map to
+# k-fold runs and subsets: image file names to keep (null = all) and to leave out
+include: null
+exclude: null

@@ -9,9 +9,12 @@ left_right: image
 train_split: train
 val_split: val
 test_split: test
-heatmap_size: ${model.input_size}
-sigma: 3.0
+heatmap_size: null      # heatmap side px; null: the model's input_size / heatmap_stride
+sigma: 6.0              # heatmap Gaussian sigma in input pixels (1.5 heatmap px at stride 4)
 bbox_enlarge: 1.1
 on_error: skip
 swap_if_better: false
 cross_dataset: false
+# k-fold runs and subsets: image file names to keep (null = all) and to leave out
+include: null
+exclude: null

@@ -3,3 +3,5 @@
 shared_data: ${cml.shared_data:}
 # Data rendered by cml-synth, relative to the directory the command runs in (like outputs/).
 data_dir: data
+# The CPU model the project ships (cml/models/weights/, see docs/model_card.md).
+shipped_model: ${cml.shipped_model:}

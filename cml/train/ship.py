@@ -1,0 +1,183 @@
+"""Ship a trained CPU model: one fp16 checkpoint file and its model card, every figure read from the runs.
+
+``python -m cml.train.ship --run RUN_DIR [--kfold KFOLD_DIR] [--out cml/models/weights/cml_small_synthetic.pt]
+[--card docs/model_card.md]`` takes ``RUN_DIR/checkpoints/best.pt``, stores its weights in half precision with the
+resolved training config (what :func:`cml.train.export.load_checkpoint_model` rebuilds the model from), evaluates the
+shipped file on the run's held-out synthetic split and on the shared In-Lab and CTU samples beside the mean
+training shape, and writes the card: config, seed, data generator, commit, training time and steps, the tables.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from hydra import compose, initialize_config_module
+
+from cml.data.tables import LANDMARK_NAMES
+from cml.errors import UserError, run_cli
+from cml.markdown import markdown_table
+from cml.metrics import normalized_error
+from cml.paths import SHIPPED_MODEL, shared_data_root
+from cml.train.builders import make_dataset, read_all, select_split
+from cml.train.checkpoint import load_checkpoint, save_checkpoint
+from cml.train.evaluate import evaluate
+
+
+def half_precision_checkpoint(best: Path, out: Path, provenance: dict[str, Any]) -> Path:
+    """Write ``best``'s weights (floating tensors in fp16) with its config and ``provenance`` to ``out``."""
+    blob = load_checkpoint(best)
+    weights = {k: (v.half() if v.is_floating_point() else v) for k, v in blob["model"].items()}
+    return save_checkpoint(out, {"model": weights, "config": blob["config"], "state": blob.get("state", {}),
+                                 "shipped": provenance})  # fmt: skip
+
+
+def _mean_shape_ne(train_ds: Any, eval_ds: Any, swap: bool) -> dict[str, Any]:
+    def landmarks(ds: Any) -> tuple[np.ndarray, np.ndarray]:
+        items = [ds.prepare(i) for i in range(len(ds))]
+        return np.stack([it[1] for it in items]), np.stack([it[2] for it in items])
+
+    lms, vis = landmarks(train_ds)
+    mean = np.stack([lms[vis[:, k] > 0, k].mean(0) for k in range(len(LANDMARK_NAMES))])
+    true, v = landmarks(eval_ds)
+    ne = normalized_error(np.broadcast_to(mean, true.shape).copy(), true, v, eval_ds.input_size, swap_if_better=swap)
+    return {"average": float(ne.average), "per_landmark": [float(x) for x in ne.per_landmark]}
+
+
+def evaluate_shipped(model: Path, train_cfg: dict[str, Any], out: Path) -> dict[str, dict[str, Any]]:
+    """NE / top-k of ``model`` and of the mean training shape on the synthetic test split, In-Lab and CTU."""
+    data_root = train_cfg["data"]["root"]
+    shared = shared_data_root()
+    sets = [("synthetic test", ["data=synthetic", f"data.root={data_root}", "split=test"])]
+    if (shared / "inlab-dev" / "info.csv").is_file():
+        sets.append(("In-Lab (20, swap rule)", ["data=inlab"]))
+    if (shared / "ctu-samples").is_dir():
+        sets.append(("CTU (3, swap rule)", ["data=ctu", "split=null"]))
+    results: dict[str, dict[str, Any]] = {}
+    with initialize_config_module("cml.configs", version_base="1.3"):
+        model_cfg = train_cfg["model"]
+        tcfg = compose("train", overrides=[
+            f"data.root={data_root}", f"model.input_size={model_cfg['input_size']}",
+            f"+model.heatmap_stride={model_cfg.get('heatmap_stride', 1)}", f"data.sigma={train_cfg['data']['sigma']}",
+        ])  # fmt: skip
+        train_ds = make_dataset(tcfg, select_split(read_all(tcfg.data), tcfg.data.train_split), train=False)
+        for i, (name, ov) in enumerate(sets):
+            ecfg = compose("eval", overrides=[f"checkpoint={model}", f"out_dir={out / f'eval_{i}'}", "name=shipped",
+                                              *ov])  # fmt: skip
+            metrics = evaluate(ecfg)
+            eval_ds = make_dataset(ecfg, select_split(read_all(ecfg.data), ecfg.split), train=False)
+            swap = bool(ecfg.data.get("swap_if_better", False))
+            results[name] = {"model": metrics, "mean_shape": _mean_shape_ne(train_ds, eval_ds, swap)}
+    return results
+
+
+def _git_commit() -> str:
+    done = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=False)
+    return done.stdout.strip() or "unknown"
+
+
+def model_card(provenance: dict[str, Any], results: dict[str, dict[str, Any]], kfold: dict[str, Any] | None) -> str:
+    """The model card in Markdown; every number comes from ``provenance``, ``results`` and ``kfold``."""
+    cfg = provenance["config"]
+    lines = [
+        "# Model card: the shipped CPU landmark + category network",
+        "",
+        f"File: `{provenance['file']}` ({provenance['size_mb']:.1f} MB, weights in fp16). Written by "
+        f"`python -m cml.train.ship --run {provenance['run']}` at commit `{provenance['commit']}`; "
+        "every figure below is read from that run and the evaluations it ran.",
+        "",
+        "## How it was made",
+        f"- Model: `{cfg['model']['name']}` ({provenance['parameters']:,} parameters), input "
+        f"{cfg['model']['input_size']} px, heatmaps `{cfg['model'].get('heatmap_output')}` at stride "
+        f"{cfg['model'].get('heatmap_stride', 1)}, landmark branch width {cfg['model'].get('landmark_width_mult')}.",
+        f"- Data: `{cfg['data']['root']}`, {provenance['train_samples']} training samples rendered by "
+        f"{provenance['generator']}.",
+        f"- Augmentation: `{json.dumps(cfg['augment'])}`.",
+        f"- Optimiser: `{json.dumps(cfg['optim'])}`; batch {cfg['train']['batch_size']}, stages "
+        f"{cfg['train']['stages']}, stage epochs {cfg['train'].get('stage_epochs')}.",
+        f"- Seed {cfg['seed']}; {provenance['steps']} optimizer steps "
+        f"({provenance['steps'] * int(cfg['train']['batch_size'])} samples), "
+        f"{provenance['train_time_s'] / 60:.0f} min from the run's start to its best checkpoint on "
+        f"{provenance['machine']}; best checkpoint: stage `{provenance['best_stage']}`, epoch "
+        f"{provenance['best_epoch']}.",
+        "",
+        "## Results (NE: normalised landmark error, lower is better; mean shape: the mean training layout)",
+    ]
+    header = ["data", "model", *LANDMARK_NAMES, "NE Avg.", "top-1"]
+    body = []
+    for name, r in results.items():
+        ne = r["model"]["ne"]
+        top1 = r["model"].get("topk", {}) or {}
+        body.append([name, "shipped", *(f"{v:.4f}" for v in ne["per_landmark"]), f"{ne['average']:.4f}",
+                     f"{top1['1']:.3f}" if "1" in top1 else "–"])  # fmt: skip
+        ms = r["mean_shape"]
+        body.append([name, "mean shape", *(f"{v:.4f}" for v in ms["per_landmark"]), f"{ms['average']:.4f}", "–"])
+    lines += ["", markdown_table(header, body)]
+    if kfold is not None:
+        from cml.train.kfold import kfold_table
+
+        lines += ["## Few-shot adaptation (In-Lab, k-fold)", "", kfold_table(kfold)]
+    lines += [
+        "## Limits",
+        "- Trained on rendered garments only; the In-Lab and CTU rows are its first look at real images.",
+        "- The shared In-Lab images are 20 of 117; the model was not tuned on them (they only appear in these rows).",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def ship(run: Path, out: Path, card: Path, kfold_dir: Path | None = None) -> dict[str, Any]:
+    best = run / "checkpoints" / "best.pt"
+    blob = load_checkpoint(best)
+    cfg = blob["config"]
+    manifest_path = Path(cfg["data"]["root"]) / "manifest.json"
+    manifest = json.loads(manifest_path.read_text()) if manifest_path.is_file() else {}
+    best_metrics = json.loads((run / "metrics.json").read_text()).get("extra", {})
+    provenance: dict[str, Any] = {
+        "run": str(run), "commit": _git_commit(), "file": str(out.name),
+        "steps": int(blob.get("state", {}).get("global_step", 0)),
+        # wall time from the run's start (its config.yaml) to its best checkpoint
+        "train_time_s": best.stat().st_mtime - (run / "config.yaml").stat().st_mtime,
+        "generator": f"{manifest.get('generator', '?')} version {manifest.get('generator_version', '?')} "
+                     f"(mode {manifest.get('mode', '?')}, seed {manifest.get('seed', '?')})",
+        "machine": "a 2-core x86_64 CPU (no GPU)",
+        "best_stage": best_metrics.get("stage", "?"), "best_epoch": best_metrics.get("epoch", "?"),
+    }  # fmt: skip
+    half_precision_checkpoint(best, out, provenance)
+    provenance["size_mb"] = out.stat().st_size / 2**20
+    provenance["config"] = cfg
+    provenance["parameters"] = sum(int(v.numel()) for v in blob["model"].values() if v.is_floating_point())
+    with initialize_config_module("cml.configs", version_base="1.3"):
+        tcfg = compose("train", overrides=[f"data.root={cfg['data']['root']}"])
+    provenance["train_samples"] = len(select_split(read_all(tcfg.data), cfg["data"].get("train_split")))
+    results = evaluate_shipped(out, cfg, run / "shipped_eval")
+    kfold = json.loads((kfold_dir / "metrics.json").read_text()) if kfold_dir is not None else None
+    card.write_text(model_card(provenance, results, kfold))
+    print(f"wrote {out} ({provenance['size_mb']:.1f} MB) and {card}")
+    return {"provenance": provenance, "results": results}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m cml.train.ship", description=__doc__.splitlines()[0])
+    ap.add_argument("--run", type=Path, required=True, help="training run folder (checkpoints/best.pt inside)")
+    ap.add_argument("--kfold", type=Path, default=None, help="cml-eval-kfold output folder (metrics.json inside)")
+    ap.add_argument("--out", type=Path, default=SHIPPED_MODEL)
+    ap.add_argument("--card", type=Path, default=Path("docs/model_card.md"))
+    args = ap.parse_args(argv)
+
+    def body() -> int:
+        if not (args.run / "checkpoints" / "best.pt").is_file():
+            raise UserError(f"{args.run}: no checkpoints/best.pt (is it a cml-train run folder?)")
+        ship(args.run, args.out, args.card, args.kfold)
+        return 0
+
+    return run_cli("cml-ship", body)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
