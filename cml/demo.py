@@ -31,7 +31,7 @@ from cml.data.dataset import LandmarkDataset, collate_skip
 from cml.data.readers import read_dataset
 from cml.data.tables import LANDMARK_SHORT
 from cml.data.transforms import build_augment
-from cml.paths import shared_data_root
+from cml.paths import shared_data_root, shipped_model
 
 DEMO_GARMENTS = ("tee", "long_sleeve", "tank", "shorts", "trousers", "skirt")
 
@@ -216,6 +216,15 @@ def run(args: argparse.Namespace) -> Path:
         evaluate(ecfg)
         evals[name] = out / "eval" / name
         eval_cfgs[name] = ecfg
+    # the shipped CPU model on the same sets: what a trained model does, beside what this run's minutes give
+    if shipped_model().is_file():
+        for name, ov in sets:
+            ecfg = _compose("eval", [f"checkpoint={shipped_model()}", f"out_dir={out / 'eval_shipped' / name}",
+                                     "name=shipped", *ov, f"+dataset_name={name}"])  # fmt: skip
+            evaluate(ecfg)
+            evals[f"{name}, shipped model"] = out / "eval_shipped" / name
+    else:
+        _log(f"shipped model {shipped_model()} not found: its rows are skipped")
     train_ds = make_dataset(cfg, select_split(read_all(cfg.data), cfg.data.train_split), train=False)
     baseline = mean_shape_baseline(train_ds, eval_cfgs)
     timings["evaluation"] = time.perf_counter() - t
@@ -265,6 +274,25 @@ def _plot_ne(rows: dict[str, list[float | None]], path: Path) -> None:
     fig.savefig(str(path))
 
 
+def _augment_words(aug: Any) -> str:
+    """The augmentation config in words, every number read from it."""
+    parts = []
+    if aug.get("rotation"):
+        r = aug.rotation
+        parts.append(f"rotation ±{r.limit_deg:g}° (p {r.p:g})")
+    if aug.get("elastic"):
+        e = aug.elastic
+        ref = e.get("reference_size_px")
+        parts.append(f"elastic warp (nS {e.get('n_samples', 3)}, α {e.alpha:g} applied "
+                     f"{'twice, as published' if e.get('alpha_scaling', 'published') == 'published' else 'once'}, "
+                     f"σ {e.sigma:g}{f' at {ref:g} px' if ref else ''}, p {e.p:g})")  # fmt: skip
+    if aug.get("photometric"):
+        parts.append("photometric " + ", ".join(f"{k} p {v:g}" for k, v in aug.photometric.items()))
+    if aug.get("bbox_jitter"):
+        parts.append(f"bbox jitter ±{100 * aug.bbox_jitter:g} % per side")
+    return "; ".join(parts) or "none"
+
+
 def _fmt(v: float | None, spec: str = ".4f") -> str:
     return "–" if v is None or (isinstance(v, float) and not np.isfinite(v)) else format(v, spec)
 
@@ -287,8 +315,8 @@ def _report(
         f"{', '.join(DEMO_GARMENTS)}; {args.size[0]}×{args.size[1]} px; splits 80/10/10), read back through the "
         "In-Lab CSV reader like any dataset."
     )
-    lines.append("- Augmentation: rotation ±180° (p 0.9) and the paper's elastic warp (α 100, σ 10, p 0.9); "
-                 "first column the plain crop, then four draws:")  # fmt: skip
+    lines.append(f"- Augmentation (this run's config): {_augment_words(cfg.augment)}; first column the plain crop, "
+                 "then four draws:")  # fmt: skip
     lines += ["", "![augmentation](augmentation.png)", ""]
     lines += ["## Training", ""]
     lines.append(
