@@ -26,6 +26,7 @@ from typing import Any
 import cv2
 import numpy as np
 import torch
+from omegaconf import OmegaConf
 
 from cml.data.dataset import LandmarkDataset, collate_skip
 from cml.data.readers import read_dataset
@@ -71,9 +72,11 @@ def augmentation_sheet(root: Path, path: Path, input_size: int, aug_cfg: dict[st
     from cml.train.figures import LANDMARK_COLORS_RGB
 
     anns = read_dataset(root, format="inlab", split="train")[:6]
-    aug = build_augment(rotation=aug_cfg.get("rotation"), elastic=aug_cfg.get("elastic"), seed=0)
+    aug = build_augment(rotation=aug_cfg.get("rotation"), elastic=aug_cfg.get("elastic"),
+                        photometric=aug_cfg.get("photometric"), seed=0)  # fmt: skip
     plain = LandmarkDataset(anns, input_size=(input_size, input_size), bbox_enlarge=1.1)
-    augmented = LandmarkDataset(anns, input_size=(input_size, input_size), bbox_enlarge=1.1, augment=aug, seed=0)
+    augmented = LandmarkDataset(anns, input_size=(input_size, input_size), bbox_enlarge=1.1, augment=aug, seed=0,
+                                bbox_jitter=float(aug_cfg.get("bbox_jitter") or 0.0))  # fmt: skip
     rows = []
     for i in range(len(anns)):
         tiles = []
@@ -181,7 +184,7 @@ def run(args: argparse.Namespace) -> Path:
     overrides = ["experiment=demo", f"data.root={root}", f"out_dir={out / 'train'}",
                  f"train.max_time_s={args.train_seconds}", *args.override]  # fmt: skip
     cfg = _compose("train", overrides)
-    aug_cfg = {k: (dict(v) if v is not None else None) for k, v in cfg.augment.items()}
+    aug_cfg: dict[str, Any] = OmegaConf.to_container(cfg.augment, resolve=True)  # type: ignore[assignment]
     augmentation_sheet(root, out / "augmentation.png", int(cfg.model.input_size), aug_cfg)
 
     t = time.perf_counter()

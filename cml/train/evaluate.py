@@ -230,6 +230,7 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     scorer, contract, source = _load_forward(cfg, device)
     # the model's own contract (crop, heatmap size, sigma and type), whatever the data config says
     stride = contract.input_size // int(contract.heatmap_size or contract.input_size)
+    OmegaConf.set_struct(cfg, False)  # the model group of eval.yaml need not list every model key
     cfg = OmegaConf.merge(cfg, {  # type: ignore[assignment]
         "model": {"input_size": contract.input_size, "heatmap_output": contract.heatmap_output,
                   "heatmap_stride": stride},
