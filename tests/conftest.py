@@ -8,10 +8,14 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+import torch._dynamo  # noqa: F401  (see below)
 
 from cml.paths import shared_data_root
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+# torch imports triton lazily (with torch._dynamo, e.g. when the first optimizer is built); loading triton's native
+# modules in a process that already holds a Mesa EGL context segfaults. Tests render in-process (MuJoCo, EGL) and
+# build optimizers in the same pytest process, so triton is loaded here, before any EGL context exists.
 
 
 @pytest.fixture(scope="session")
