@@ -154,3 +154,24 @@ def test_improved_beats_paper_and_do_nothing_on_the_benchmark() -> None:
 def test_cli_needs_an_output_folder() -> None:
     with pytest.raises(SystemExit):
         main(["--n", "1", "--no-real"])
+
+
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [
+        (["--methods", "bogus"], "unknown method(s) ['bogus']; known: "),
+        (["--data-root", "/nowhere/datasets"], "--data-root /nowhere/datasets is not a folder"),
+    ],
+)
+def test_cml_eval_folds_refuses_a_bad_request_before_any_work(
+    args: list[str], says: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """An unknown method or a data root the user named that does not exist: exit 2, one message, no traceback."""
+    from cml.classic.folds.evaluate import main
+
+    with pytest.raises(SystemExit) as stop:
+        main(["--out", str(tmp_path / "out"), "--n", "1", *args])
+    assert stop.value.code == 2
+    err = capsys.readouterr().err
+    assert f"cml-eval-folds: error: {says}" in err and "Traceback" not in err
+    assert not (tmp_path / "out").exists()  # nothing was written

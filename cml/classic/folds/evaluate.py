@@ -422,6 +422,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     for t in args.types or []:
         if t not in SCENE_TYPES:
             parser.error(f"unknown scene type {t!r}; known: {list(SCENE_TYPES)}")
+    unknown = [m for m in args.methods if m not in METHODS]
+    if unknown:
+        parser.error(f"unknown method(s) {unknown}; known: {list(METHODS)}")
+    if args.data_root is not None and not args.no_real and not args.data_root.is_dir():
+        parser.error(f"--data-root {args.data_root} is not a folder (leave it out for the default shared data, "
+                     "or pass --no-real)")  # fmt: skip
     t0 = time.perf_counter()
     records = run_benchmark(args.n, args.seed, args.types, args.methods)
     summaries = {key: summarise(records, key) for key in ("scene_type", "thickness_mm", "geometry")}
