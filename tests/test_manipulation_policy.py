@@ -134,3 +134,14 @@ def test_the_policy_refuses_commands_outside_its_limits(config: StretchConfig, p
 def test_placement_target_is_the_aligned_template(config: StretchConfig, towel: Template) -> None:
     xy = flat(towel)
     assert np.allclose(align_template(towel, xy, towel.relevant), xy, atol=1e-12, equal_nan=True)
+
+
+def test_a_landmark_beyond_the_workspace_edge_is_not_picked(config: StretchConfig, towel: Template) -> None:
+    xy = flat(towel, 0.0, (0.3, 0.0))
+    moved = xy.copy()
+    moved[1] += [0.1, 0.0]  # right_collar pulled out past x = 0.6
+    moved[7] += [0.0, 0.1]  # right_hem misplaced, inside the box
+    cfg = replace(config, robust_alignment=True)
+    d = decide(analysis_of(cfg, moved, towel.relevant), {"none": towel}, cfg, np.random.default_rng(0), BOUNDS)
+    assert moved[1, 0] > 0.6 and d.mode == "place" and d.landmark == 7
+    assert d.pick_xyz is not None and np.all(np.abs(d.pick_xyz[:2]) <= 0.6)

@@ -233,6 +233,9 @@ def _decide(
     misplaced = use & (errors > config.place_tolerance_m)
     placeable = misplaced.copy()
     placeable[list(skip)] = False
+    if bounds_xy_m is not None:  # a landmark seen beyond the workspace's edge cannot be picked
+        lo, hi = bounds_xy_m[0] + config.edge_margin_m, bounds_xy_m[1] - config.edge_margin_m
+        placeable &= np.all((xy >= lo) & (xy <= hi), axis=1)
     if not placeable.any():
         unsure = rel & ~use
         if not unsure.any() and not misplaced.any():
