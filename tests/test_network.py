@@ -34,7 +34,7 @@ def test_outputs_have_the_documented_shapes(small: LandmarkCategoryNet) -> None:
     small.eval()
     with torch.no_grad():
         out = small(torch.randn(2, 3, 128, 128))
-    assert out["heatmaps"].shape == (2, NUM_LANDMARKS, 128, 128)
+    assert out["heatmaps"].shape == (2, NUM_LANDMARKS, 32, 32)  # the CPU network's heatmaps are at stride 4
     assert out["category_logits"].shape == (2, 7)
     assert out["attribute_logits"].shape == (2, 5, 2)
     no_attr = build_model("small", num_categories=7)
@@ -108,17 +108,17 @@ def test_stage_landmarks_trains_only_backbone_and_landmark_branch() -> None:
     model = build_model("small", num_categories=7, num_attributes=5).set_stage("landmarks").train()
     nn.init.normal_(model.attention.combine.weight, std=0.1)  # so the head would pass gradients if allowed
     out = model(torch.randn(4, 3, 128, 128))
-    LandmarkCategoryLoss()(out, targets(4, 128))["loss"].backward()  # the full loss, on purpose
+    LandmarkCategoryLoss()(out, targets(4, 32))["loss"].backward()  # the full loss, on purpose
     assert _grads_by_part(model) == {"backbone": True, "landmark_branch": True, "attention": False, "head": False}
     assert not model.head.training and not model.attention.training  # frozen BN keeps its statistics
     # only the heatmap term reaches trainable weights: the gradient equals that of the heatmap loss alone
     x = torch.randn(4, 3, 128, 128)
     model.zero_grad()
-    LandmarkCategoryLoss()(model(x), targets(4, 128))["loss"].backward()
+    LandmarkCategoryLoss()(model(x), targets(4, 32))["loss"].backward()
     full = {n: p.grad.clone() for n, p in model.named_parameters() if p.grad is not None}
     model.zero_grad()
     heat_only = LandmarkCategoryLoss(category_weight=0.0, attribute_weight=0.0)
-    heat_only(model(x), targets(4, 128))["loss"].backward()
+    heat_only(model(x), targets(4, 32))["loss"].backward()
     assert full
     for n, p in model.named_parameters():
         if n in full:
@@ -140,7 +140,7 @@ def test_stage_whole_freezes_the_landmark_branch() -> None:
     before = {k: v.clone() for k, v in model.landmark_branch.state_dict().items()}
     opt = torch.optim.SGD([p for p in model.parameters() if p.requires_grad], lr=0.1)
     out = model(torch.randn(4, 3, 128, 128))
-    LandmarkCategoryLoss()(out, targets(4, 128))["loss"].backward()
+    LandmarkCategoryLoss()(out, targets(4, 32))["loss"].backward()
     opt.step()
     assert _grads_by_part(model) == {"backbone": True, "landmark_branch": False, "attention": True, "head": True}
     after = model.landmark_branch.state_dict()
@@ -208,7 +208,11 @@ def test_small_network_keeps_a_full_width_landmark_branch() -> None:
     small = build_model("small")
     assert small.config["landmark_width_mult"] == 1.0 and small.config["heatmap_output"] == "spatial_softmax"
     assert small.landmark_branch.to_heatmaps.in_channels >= NUM_LANDMARKS
-    assert build_model("small", landmark_width_mult=0.25).landmark_branch.to_heatmaps.in_channels == 4
+    quarter = build_model("small", landmark_width_mult=0.25, heatmap_stride=1, landmark_coords=False)
+    assert quarter.landmark_branch.to_heatmaps.in_channels == 4
+    with torch.no_grad():
+        assert quarter.eval()(torch.zeros(1, 3, 128, 128))["heatmaps"].shape == (1, NUM_LANDMARKS, 128, 128)
+    assert small.config["heatmap_stride"] == 4 and small.config["landmark_coords"] is True
 
 
 def test_invisible_landmarks_and_unlabelled_samples_do_not_contribute() -> None:
@@ -242,7 +246,7 @@ def test_a_few_training_steps_reduce_the_loss_on_a_fixed_batch() -> None:
     torch.manual_seed(0)
     model = build_model("small", num_categories=7, input_size=64, dropout=0.0).train()
     x = torch.randn(4, 3, 64, 64)
-    t = targets(4, 64, 0)
+    t = targets(4, 16, 0)  # heatmaps at stride 4
     del t["attributes"]
     loss_fn = LandmarkCategoryLoss()
     opt = torch.optim.Adam(model.parameters(), lr=1e-3)
@@ -261,7 +265,7 @@ def test_eight_orientations_build_and_hold_an_eighth_of_the_conv_parameters() ->
     plain = build_model("liu_lu_vgg16", input_size=64, width_mult=0.5)
     with torch.no_grad():
         out = oriented.eval()(torch.randn(1, 3, 64, 64))
-    assert out["heatmaps"].shape == (1, NUM_LANDMARKS, 64, 64)
+    assert out["heatmaps"].shape == (1, NUM_LANDMARKS, 16, 16)
     layers, plain_layers = dict(oriented.backbone.layers.named_children()), dict(plain.backbone.layers.named_children())
     for name in oriented.backbone.conv_layer_names():
         assert 8 * count(layers[name]) == count(plain_layers[name])

@@ -1,7 +1,8 @@
 """The assembled landmark + category network and :func:`build_model`.
 
 ``image (B, 3, H, W)`` (ImageNet-normalised, ``H`` and ``W`` multiples of 32) →
-``{"heatmaps" (B, 8, H, W), "category_logits" (B, C)[, "attribute_logits" (B, A, 2)]}``.
+``{"heatmaps" (B, 8, H/s, W/s), "category_logits" (B, C)[, "attribute_logits" (B, A, 2)]}`` with ``s`` the heatmap
+stride (1 for the paper networks, 4 for the CPU-size one).
 
 Data flow: VGG16 conv1–conv4 (A-ORConv + S-ORAlign, or plain) → aligned features ``F`` →
 landmark branch → heatmaps; attention branch ``(F, heatmaps) → (1 + A) ⊙ F`` → pool4 → conv5 → pool5 → FC → logits.
