@@ -115,7 +115,7 @@ def kfold(cfg: DictConfig) -> dict[str, Any]:
     rows = {
         "fine-tuned (k-fold)": _scores(_pool(tuned), swap),
         "synthetic only": _scores(_pool(start), swap),
-        "mean shape of the other folds": _scores(_pool(floor), swap),
+        "mean shape of the other folds": {**_scores(_pool(floor), swap), "top1": None, "top3": None},  # no classifier
     }
     metrics = {"k": len(folds), "seed": int(cfg.kfold.seed), "init_checkpoint": str(cfg.init_checkpoint),
                "rows": rows, "folds": per_fold}  # fmt: skip
@@ -131,7 +131,8 @@ def kfold_table(metrics: dict[str, Any]) -> str:
     header = ["model", "n", *LANDMARK_NAMES, "NE Avg.", "top-1", "top-3"]
     body = []
     for name, r in metrics["rows"].items():
-        top = ["–" if r[k] is None else f"{r[k]:.3f}" for k in ("top1", "top3")]
+        no_classifier = name.startswith("mean shape")  # it predicts no category
+        top = ["–" if r[k] is None or no_classifier else f"{r[k]:.3f}" for k in ("top1", "top3")]
         body.append([name, str(r["n"]), *(f"{r['ne_per_landmark'][n]:.4f}" for n in LANDMARK_NAMES),
                      f"{r['ne_avg']:.4f}", *top])  # fmt: skip
     title = f"{metrics['k']}-fold cross-validation (each fold fine-tuned without the images it is scored on)"

@@ -27,6 +27,7 @@ from cml.paths import SHIPPED_MODEL, shared_data_root
 from cml.train.builders import make_dataset, read_all, select_split
 from cml.train.checkpoint import load_checkpoint, save_checkpoint
 from cml.train.evaluate import evaluate
+from cml.train.export import load_checkpoint_model
 
 
 def half_precision_checkpoint(best: Path, out: Path, provenance: dict[str, Any]) -> Path:
@@ -84,6 +85,7 @@ def _git_commit() -> str:
 def model_card(provenance: dict[str, Any], results: dict[str, dict[str, Any]], kfold: dict[str, Any] | None) -> str:
     """The model card in Markdown; every number comes from ``provenance``, ``results`` and ``kfold``."""
     cfg = provenance["config"]
+    net = provenance["model_config"]
     lines = [
         "# Model card: the shipped CPU landmark + category network",
         "",
@@ -92,9 +94,10 @@ def model_card(provenance: dict[str, Any], results: dict[str, dict[str, Any]], k
         "every figure below is read from that run and the evaluations it ran.",
         "",
         "## How it was made",
-        f"- Model: `{cfg['model']['name']}` ({provenance['parameters']:,} parameters), input "
-        f"{cfg['model']['input_size']} px, heatmaps `{cfg['model'].get('heatmap_output')}` at stride "
-        f"{cfg['model'].get('heatmap_stride', 1)}, landmark branch width {cfg['model'].get('landmark_width_mult')}.",
+        f"- Model: `{net['name']}` ({provenance['parameters']:,} parameters), input {net['input_size']} px, width "
+        f"{net['width_mult']}, {net['orientations']} orientations; heatmaps `{net['heatmap_output']}` at stride "
+        f"{net['heatmap_stride']}, landmark branch width {net['landmark_width_mult']}, CoordConv "
+        f"{'on' if net['landmark_coords'] else 'off'}.",
         f"- Data: `{cfg['data']['root']}`, {provenance['train_samples']} training samples rendered by "
         f"{provenance['generator']}.",
         f"- Augmentation: `{json.dumps(cfg['augment'])}`.",
@@ -103,10 +106,11 @@ def model_card(provenance: dict[str, Any], results: dict[str, dict[str, Any]], k
         f"- Seed {cfg['seed']}; {provenance['steps']} optimizer steps "
         f"({provenance['steps'] * int(cfg['train']['batch_size'])} samples), "
         f"{provenance['train_time_s'] / 60:.0f} min from the run's start to its best checkpoint on "
-        f"{provenance['machine']}; best checkpoint: stage `{provenance['best_stage']}`, epoch "
-        f"{provenance['best_epoch']}.",
+        f"{provenance['machine']}; shipped checkpoint `{provenance['checkpoint']}` (stage index "
+        f"{provenance['best_stage']}, epoch {provenance['best_epoch']}).",
         "",
-        "## Results (NE: normalised landmark error, lower is better; mean shape: the mean training layout)",
+        "## Results (NE: normalised landmark error, lower is better; mean shape: every landmark at its mean position "
+        "in the training crops)",
     ]
     header = ["data", "model", *LANDMARK_NAMES, "NE Avg.", "top-1"]
     body = []
@@ -121,9 +125,17 @@ def model_card(provenance: dict[str, Any], results: dict[str, dict[str, Any]], k
     if kfold is not None:
         from cml.train.kfold import kfold_table
 
-        lines += ["## Few-shot adaptation (In-Lab, k-fold)", "", kfold_table(kfold)]
+        lines += ["## Few-shot adaptation (In-Lab, k-fold)", "",
+                  f"`cml-eval-kfold experiment=inlab_finetune` from this file, k = {kfold['k']}, seed {kfold['seed']}:",
+                  "", kfold_table(kfold)]  # fmt: skip
+    stages = list(cfg["train"]["stages"])
+    stage = int(provenance["best_stage"]) if str(provenance["best_stage"]).isdigit() else -1
+    lines += ["## Limits"]
+    if 0 <= stage < len(stages) and stages[stage] == "landmarks":
+        lines.append(f"- Shipped from the `{stages[stage]}` stage (the checkpoint with the best validation NE): its "
+                     "category head did not train, so its top-1 is chance level; the fine-tuning (k-fold rows) "
+                     "trains it.")  # fmt: skip
     lines += [
-        "## Limits",
         "- Trained on rendered garments only; the In-Lab and CTU rows are its first look at real images.",
         "- The shared In-Lab images are 20 of 117; the model was not tuned on them (they only appear in these rows).",
         "",
@@ -131,13 +143,15 @@ def model_card(provenance: dict[str, Any], results: dict[str, dict[str, Any]], k
     return "\n".join(lines)
 
 
-def ship(run: Path, out: Path, card: Path, kfold_dir: Path | None = None) -> dict[str, Any]:
-    best = run / "checkpoints" / "best.pt"
+def ship(
+    run: Path, out: Path, card: Path, kfold_dir: Path | None = None, checkpoint: str = "best.pt"
+) -> dict[str, Any]:
+    best = run / "checkpoints" / checkpoint
     blob = load_checkpoint(best)
     cfg = blob["config"]
     manifest_path = Path(cfg["data"]["root"]) / "manifest.json"
     manifest = json.loads(manifest_path.read_text()) if manifest_path.is_file() else {}
-    best_metrics = json.loads((run / "metrics.json").read_text()).get("extra", {})
+    best_state = blob.get("state", {})
     provenance: dict[str, Any] = {
         "run": str(run), "commit": _git_commit(), "file": str(out.name),
         "steps": int(blob.get("state", {}).get("global_step", 0)),
@@ -146,12 +160,15 @@ def ship(run: Path, out: Path, card: Path, kfold_dir: Path | None = None) -> dic
         "generator": f"{manifest.get('generator', '?')} version {manifest.get('generator_version', '?')} "
                      f"(mode {manifest.get('mode', '?')}, seed {manifest.get('seed', '?')})",
         "machine": "a 2-core x86_64 CPU (no GPU)",
-        "best_stage": best_metrics.get("stage", "?"), "best_epoch": best_metrics.get("epoch", "?"),
+        "checkpoint": checkpoint, "best_stage": str(blob.get("stage", best_state.get("stage_index", "?"))),
+        "best_epoch": best_state.get("epoch", "?"),
     }  # fmt: skip
     half_precision_checkpoint(best, out, provenance)
     provenance["size_mb"] = out.stat().st_size / 2**20
     provenance["config"] = cfg
-    provenance["parameters"] = sum(int(v.numel()) for v in blob["model"].values() if v.is_floating_point())
+    shipped_net, _ = load_checkpoint_model(out)  # rebuilt as every user of the file will rebuild it
+    provenance["model_config"] = shipped_net.config
+    provenance["parameters"] = sum(p.numel() for p in shipped_net.parameters())
     with initialize_config_module("cml.configs", version_base="1.3"):
         tcfg = compose("train", overrides=[f"data.root={cfg['data']['root']}"])
     provenance["train_samples"] = len(select_split(read_all(tcfg.data), cfg["data"].get("train_split")))
@@ -166,14 +183,15 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m cml.train.ship", description=__doc__.splitlines()[0])
     ap.add_argument("--run", type=Path, required=True, help="training run folder (checkpoints/best.pt inside)")
     ap.add_argument("--kfold", type=Path, default=None, help="cml-eval-kfold output folder (metrics.json inside)")
+    ap.add_argument("--checkpoint", default="best.pt", help="which file of RUN/checkpoints/ to ship")
     ap.add_argument("--out", type=Path, default=SHIPPED_MODEL)
     ap.add_argument("--card", type=Path, default=Path("docs/model_card.md"))
     args = ap.parse_args(argv)
 
     def body() -> int:
-        if not (args.run / "checkpoints" / "best.pt").is_file():
-            raise UserError(f"{args.run}: no checkpoints/best.pt (is it a cml-train run folder?)")
-        ship(args.run, args.out, args.card, args.kfold)
+        if not (args.run / "checkpoints" / args.checkpoint).is_file():
+            raise UserError(f"{args.run}: no checkpoints/{args.checkpoint} (is it a cml-train run folder?)")
+        ship(args.run, args.out, args.card, args.kfold, args.checkpoint)
         return 0
 
     return run_cli("cml-ship", body)
