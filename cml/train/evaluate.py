@@ -72,11 +72,25 @@ def torch_forward(model: nn.Module, device: torch.device) -> Forward:
     return run
 
 
+_PARTS = ("lm", "true", "vis", "conf", "unc", "logits", "cat", "idx")
+
+
+def _gather(parts: dict[str, list[np.ndarray]], input_size: tuple[int, int]) -> Predictions:
+    """Concatenate per-batch (or per-image) arrays into :class:`Predictions`."""
+    if not parts["lm"]:
+        raise UserError("no sample could be evaluated (every sample was skipped or the set is empty)")
+    cat = {k: np.concatenate(v) for k, v in parts.items()}
+    return Predictions(
+        landmarks=cat["lm"], true=cat["true"], visible=cat["vis"], confidence=cat["conf"], uncertainty=cat["unc"],
+        logits=cat["logits"], category=cat["cat"].astype(np.int64), index=cat["idx"], input_size=input_size,
+    )  # fmt: skip
+
+
 def predict(
     forward: Forward, loader: DataLoader, codec: HeatmapCodec, report: ProblemReport | None = None
 ) -> Predictions:
     """Run ``forward`` over every batch and decode the heatmaps with ``codec``."""
-    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("lm", "true", "vis", "conf", "unc", "logits", "cat", "idx")}
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in _PARTS}
     for batch in loader:
         if report is not None:
             record_skipped(batch, report)
@@ -92,13 +106,7 @@ def predict(
         parts["vis"].append(batch["visible"].numpy())
         parts["cat"].append(batch["category"].numpy())
         parts["idx"].append(np.asarray(batch["index"]))
-    if not parts["lm"]:
-        raise UserError("no sample could be evaluated (every sample was skipped or the set is empty)")
-    cat = {k: np.concatenate(v) for k, v in parts.items()}
-    return Predictions(
-        landmarks=cat["lm"], true=cat["true"], visible=cat["vis"], confidence=cat["conf"], uncertainty=cat["unc"],
-        logits=cat["logits"], category=cat["cat"].astype(np.int64), index=cat["idx"], input_size=codec.input_size,
-    )  # fmt: skip
+    return _gather(parts, codec.input_size)
 
 
 def predict_detector(
@@ -107,7 +115,7 @@ def predict_detector(
     """Score an exported model as the robot runs it: :meth:`OnnxLandmarkDetector.detect` on each raw image and its
     bbox, the predictions mapped into the dataset's crop frame (the same contract) so NE is comparable with
     :func:`predict` on the same dataset."""
-    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("lm", "true", "vis", "conf", "unc", "logits", "cat", "idx")}
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in _PARTS}
     for i in range(len(ds)):
         try:
             _, true, visible, _, sample = ds.prepare(i)
@@ -130,13 +138,7 @@ def predict_detector(
         parts["vis"].append(visible.astype(np.float32)[None])
         parts["cat"].append(np.array([sample.category]))
         parts["idx"].append(np.array([i]))
-    if not parts["lm"]:
-        raise UserError("no sample could be evaluated (every sample was skipped or the set is empty)")
-    cat = {k: np.concatenate(v) for k, v in parts.items()}
-    return Predictions(
-        landmarks=cat["lm"], true=cat["true"], visible=cat["vis"], confidence=cat["conf"], uncertainty=cat["unc"],
-        logits=cat["logits"], category=cat["cat"].astype(np.int64), index=cat["idx"], input_size=ds.input_size,
-    )  # fmt: skip
+    return _gather(parts, ds.input_size)
 
 
 def score(
