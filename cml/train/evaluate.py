@@ -232,8 +232,9 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     scorer, contract, source = _load_forward(cfg, device)
     # the model's own contract (crop, heatmap size, sigma and type), whatever the data config says
     stride = contract.input_size // int(contract.heatmap_size or contract.input_size)
-    OmegaConf.set_struct(cfg, False)  # the model group of eval.yaml need not list every model key
-    cfg = OmegaConf.merge(cfg, {  # type: ignore[assignment]
+    base = OmegaConf.merge(cfg)  # a copy: the caller's config stays as it was
+    OmegaConf.set_struct(base, False)  # the model group of eval.yaml need not list every model key
+    cfg = OmegaConf.merge(base, {  # type: ignore[assignment]
         "model": {"input_size": contract.input_size, "heatmap_output": contract.heatmap_output,
                   "heatmap_stride": stride},
         "data": {"sigma": contract.heatmap_sigma * stride, "bbox_enlarge": contract.bbox_enlarge,
