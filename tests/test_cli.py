@@ -6,6 +6,7 @@ never exits 0; a run that cannot train fails before its first epoch and leaves n
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
@@ -215,3 +216,31 @@ def test_cml_eval_without_images_lists_what_is_missing(
     p = run(["cml-eval", f"checkpoint={trained[0] / 'checkpoints' / 'best.pt'}", "data=synthetic",
              f"data.root={root}"], tmp_path)  # fmt: skip
     assert_user_error(p, "cml-eval", "no usable samples in split 'test'", "12 bad sample(s)", "not found")
+
+
+def test_cml_eval_reports_the_same_repairs_as_cml_data_check(
+    trained: tuple[Path, subprocess.CompletedProcess[str]], synth: Path, tmp_path: Path
+) -> None:
+    """One data path: a bbox a pixel past the image edge is clipped, and evaluation says so as the check does."""
+    import csv
+
+    import cv2
+
+    root = tmp_path / "edge"
+    shutil.copytree(synth, root)
+    with (root / "info.csv").open(newline="") as f:
+        rows = list(csv.reader(f))
+    header, first = rows[0], rows[1]
+    width = cv2.imread(str(root / "images" / first[header.index("image_name")])).shape[1]
+    first[header.index("x_2")] = str(width + 1)  # one pixel past the right edge
+    first[header.index("evaluation_status")] = "test"
+    with (root / "info.csv").open("w", newline="") as f:
+        csv.writer(f).writerows(rows)
+    check = run(["cml-data", "check", str(root)], tmp_path)
+    assert check.returncode == 0 and "repaired x1: bbox past the image edge clipped" in check.stdout, check.stdout
+    p = run(["cml-eval", f"checkpoint={trained[0] / 'checkpoints' / 'best.pt'}", "data=synthetic",
+             f"data.root={root}", f"out_dir={tmp_path / 'ev'}"], tmp_path)  # fmt: skip
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert "repaired x1: bbox past the image edge clipped" in p.stdout, p.stdout
+    report = json.loads((tmp_path / "ev" / "metrics.json").read_text())["extra"]["data_report"]
+    assert report["repairs"] == {"bbox past the image edge clipped": 1}

@@ -11,7 +11,7 @@ import pytest
 import torch
 from torch.utils.data import DataLoader
 
-from cml.data.dataset import LandmarkDataset, collate_skip, record_skipped
+from cml.data.dataset import LandmarkDataset, collate_skip, record_problems
 from cml.data.errors import DataError, ProblemReport
 from cml.data.schema import Annotation
 from cml.data.tables import IMAGE_MEAN, IMAGE_STD
@@ -102,6 +102,6 @@ def test_corrupt_image_raises_or_is_skipped_and_reported(tmp_path: Path) -> None
     report = ProblemReport()
     n = 0
     for batch in DataLoader(lenient, batch_size=2, num_workers=2, collate_fn=collate_skip):
-        record_skipped(batch, report)
+        record_problems(batch, report)
         n += len(batch.get("index", []))
     assert n == 3 and len(report.errors) == 1 and report.errors[0].where.endswith("c2.png")

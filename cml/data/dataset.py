@@ -133,14 +133,17 @@ class LandmarkDataset(Dataset[dict[str, Any] | None]):
                 raise
             return {"skipped": f"{e}"}
 
-    def prepare(self, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, Sample]:
-        """The augmented crop before tensor conversion.
+    def prepare(
+        self, index: int, report: ProblemReport | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, Sample]:
+        """The augmented crop before tensor conversion; the sample's repairs (a bbox clipped at the image edge, ...)
+        go to ``report``, so training, evaluation and ``cml-data check`` report the same defects.
 
         Returns:
             ``(image (h, w, 3) uint8, landmarks (8, 2) float32 px, visible (8,) uint8, in_picture (8,) uint8,
             sample)``.
         """
-        sample = load_sample(self.annotations[index], with_depth=False)
+        sample = load_sample(self.annotations[index], report, with_depth=False)
         w, h = self.input_size
         if self.bbox_jitter > 0:
             sample = replace(sample, bbox=self._jittered_bbox(sample.bbox, index))
@@ -172,7 +175,8 @@ class LandmarkDataset(Dataset[dict[str, Any] | None]):
         return np.array([x1 + d[0], y1 + d[1], x2 + d[2], y2 + d[3]], np.float32)
 
     def _load(self, index: int) -> dict[str, Any]:
-        image, lms, visible, in_picture, sample = self.prepare(index)
+        repairs = ProblemReport()
+        image, lms, visible, in_picture, sample = self.prepare(index, repairs)
         tensor = torch.from_numpy(((image.astype(np.float32) - self._mean) / self._std).transpose(2, 0, 1).copy())
         item: dict[str, Any] = {
             "image": tensor,
@@ -182,6 +186,7 @@ class LandmarkDataset(Dataset[dict[str, Any] | None]):
             "in_picture": torch.from_numpy(in_picture.astype(np.float32)),
             "category": torch.tensor(sample.category, dtype=torch.long),
             "index": index,
+            "repairs": [f"{p.where}: {p.problem}" for p in repairs.warnings],
         }
         if sample.attributes is not None:
             # DeepFashion: 1 present -> 1, -1 absent -> 0, 0 unknown -> -1 (ignored by the loss).
@@ -199,16 +204,22 @@ def item_image(ds: LandmarkDataset, index: int) -> torch.Tensor:
 
 
 def collate_skip(batch: list[dict[str, Any] | None]) -> dict[str, Any]:
-    """Collate, dropping items a ``skip`` dataset marked bad; their messages go to ``batch["skipped"]``."""
-    good = [b for b in batch if b is not None and "skipped" not in b]
+    """Collate, dropping items a ``skip`` dataset marked bad; their messages go to ``batch["skipped"]`` and the good
+    items' repairs to ``batch["repairs"]`` (both lists of ``"where: problem"``)."""
+    good = [dict(b) for b in batch if b is not None and "skipped" not in b]
     skipped = [str(b["skipped"]) for b in batch if b is not None and "skipped" in b]
+    repairs = [msg for b in good for msg in b.pop("repairs", [])]
     out: dict[str, Any] = default_collate(good) if good else {}
     out["skipped"] = skipped
+    out["repairs"] = repairs
     return out
 
 
-def record_skipped(batch: dict[str, Any], report: ProblemReport) -> None:
-    """Add a batch's skipped-sample messages to ``report``."""
+def record_problems(batch: dict[str, Any], report: ProblemReport) -> None:
+    """Add a batch's skipped samples (errors) and repairs (warnings) to ``report``."""
     for msg in batch.get("skipped", []):
         where, _, problem = msg.partition(": ")
         report.error(where, problem)
+    for msg in batch.get("repairs", []):
+        where, _, problem = msg.partition(": ")
+        report.warn(where, problem)

@@ -58,21 +58,33 @@ class Problem:
 
 @dataclass
 class ProblemReport:
-    """Collects skipped (bad) samples and repaired defects; printed at the end of a run."""
+    """Collects skipped (bad) samples and repaired defects; printed at the end of a run.
+
+    A problem is recorded once however often it is met (the same sample read by the reader and again by the
+    dataset, or in every epoch), so the counts are counts of samples and defects, not of reads.
+    """
 
     problems: list[Problem] = field(default_factory=list)
+    _seen: set[tuple[str, str, str]] = field(default_factory=set, repr=False, compare=False)
+
+    def _add(self, problem: Problem) -> None:
+        key = (problem.where, problem.problem, problem.severity)
+        if key not in self._seen:
+            self._seen.add(key)
+            self.problems.append(problem)
 
     def error(self, err: DataError | str, problem: str | None = None) -> None:
         if isinstance(err, DataError):
-            self.problems.append(Problem(err.where, err.problem, "error"))
+            self._add(Problem(err.where, err.problem, "error"))
         else:
-            self.problems.append(Problem(err, problem or "", "error"))
+            self._add(Problem(err, problem or "", "error"))
 
     def warn(self, where: str, problem: str) -> None:
-        self.problems.append(Problem(where, problem, "warning"))
+        self._add(Problem(where, problem, "warning"))
 
     def extend(self, other: ProblemReport) -> None:
-        self.problems.extend(other.problems)
+        for problem in other.problems:
+            self._add(problem)
 
     @property
     def errors(self) -> list[Problem]:

@@ -19,7 +19,7 @@ from torch.utils.data import DataLoader
 
 from cml import metrics as M
 from cml.data.codec import HeatmapCodec
-from cml.data.dataset import LandmarkDataset, collate_skip, item_image, record_skipped
+from cml.data.dataset import LandmarkDataset, collate_skip, item_image, record_problems
 from cml.data.errors import DataError, ProblemReport
 from cml.data.preprocess import Preprocess, apply_affine, crop_affine
 from cml.data.schema import Annotation
@@ -93,7 +93,7 @@ def predict(
     parts: dict[str, list[np.ndarray]] = {k: [] for k in _PARTS}
     for batch in loader:
         if report is not None:
-            record_skipped(batch, report)
+            record_problems(batch, report)
         if "image" not in batch:
             continue
         out = forward(batch["image"])
@@ -118,7 +118,7 @@ def predict_detector(
     parts: dict[str, list[np.ndarray]] = {k: [] for k in _PARTS}
     for i in range(len(ds)):
         try:
-            _, true, visible, _, sample = ds.prepare(i)
+            _, true, visible, _, sample = ds.prepare(i, report)
         except DataError as err:
             if ds.on_error == "raise":
                 raise

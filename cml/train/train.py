@@ -35,7 +35,7 @@ from torch import nn
 from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader
 
-from cml.data.dataset import LandmarkDataset, collate_skip, item_image, record_skipped
+from cml.data.dataset import LandmarkDataset, collate_skip, item_image, record_problems
 from cml.data.errors import ProblemReport
 from cml.data.tables import LANDMARK_SHORT, NO_CATEGORY
 from cml.errors import UserError
@@ -425,7 +425,7 @@ def train_one_epoch(
     bar = _progress(loader, info, desc=hooks.desc)
     for batch in bar:
         if hooks.report is not None:
-            record_skipped(batch, hooks.report)
+            record_problems(batch, hooks.report)
         if "image" not in batch:
             continue
         logged = _optimizer_step(model, batch, optimizer, scaler, loss_fn, device, state, loop, info)
