@@ -417,3 +417,48 @@ def test_the_two_gripper_command_moves_the_hanging_garment() -> None:
         assert w.sim_time_s - t0 == pytest.approx(steps * 0.01 + 0.1, abs=1e-9)
     finally:
         w.close()
+
+
+@pytest.mark.parametrize("kind", ["tee", "tank", "trousers", "skirt"])
+def test_two_layer_garments_are_sewn_at_the_seams_and_open_at_the_openings(kind: str) -> None:
+    from cml.robot.sim.garments import OPENINGS, boundary_loop, make_garment, two_layer
+
+    single = make_garment(kind, spacing_m=0.05)
+    sewn = two_layer(single)
+    n = single.num_vertices
+    assert sewn.layers == 2 and sewn.back_vertex is not None and sewn.back_vertex.shape == (n,)
+    np.testing.assert_array_equal(sewn.landmark_vertex, single.landmark_vertex)  # landmarks stay on the front
+    shared = sewn.back_vertex == np.arange(n)
+    loop = boundary_loop(single.triangles)
+    assert set(np.flatnonzero(shared)) <= set(loop.tolist())  # only outline vertices are shared
+    for a, b in OPENINGS[kind]:
+        for end in (a, b):
+            assert shared[single.points[end]], (kind, end)  # an opening ends on the seam
+    # Every front triangle has a back twin with the opposite winding, over the same (x, y).
+    front, back = sewn.triangles[: len(single.triangles)], sewn.triangles[len(single.triangles) :]
+    np.testing.assert_array_equal(back[:, ::-1], sewn.back_vertex[front])
+    np.testing.assert_allclose(sewn.vertices[sewn.back_vertex, :2], single.vertices[:, :2])
+    assert np.all(sewn.vertices[n:, 2] < 0) and np.all(sewn.vertices[:n][~shared, 2] > 0)
+    # The sewn garment's outline is its seams plus two copies of every opening: each opening is a hole between
+    # the panels, so the sewn surface has exactly as many boundary loops as the garment has openings.
+    edges = np.concatenate([sewn.triangles[:, [0, 1]], sewn.triangles[:, [1, 2]], sewn.triangles[:, [2, 0]]])
+    key, counts = np.unique(np.sort(edges, axis=1), axis=0, return_counts=True)
+    assert counts.max() == 2
+    boundary = key[counts == 1]
+    parent = {int(v): int(v) for v in boundary.ravel()}
+
+    def find(v: int) -> int:
+        while parent[v] != v:
+            v = parent[v]
+        return v
+
+    for a, b in boundary:
+        parent[find(int(a))] = find(int(b))
+    assert len({find(v) for v in parent}) == len(OPENINGS[kind])
+
+
+def test_a_towel_stays_one_sheet() -> None:
+    from cml.robot.sim.garments import make_garment, two_layer
+
+    towel = make_garment("towel", spacing_m=0.05)
+    assert two_layer(towel) is towel and towel.layers == 1

@@ -89,3 +89,26 @@ def test_physical_mode_writes_crumpled_and_hanging_samples(tmp_path: Path) -> No
     for i in range(8):
         rec = json.loads((tmp_path / "gt" / f"{i:06d}.json").read_text())
         assert (rec["camera"] == "front") == (rec["state"] == "hanging")
+
+
+def test_realistic_mode_renders_both_robot_scenes_with_exact_landmarks(tmp_path: Path) -> None:
+    from cml.data.inlab import read_inlab
+
+    manifest = generate(_config(tmp_path, count=6, mode="realistic", garments=("tee", "trousers")))
+    assert manifest["spacing_m"] == 0.06 and manifest["mode"] == "realistic"
+    scenes = set()
+    for i in range(6):
+        rec = json.loads((tmp_path / "gt" / f"{i:06d}.json").read_text())
+        scenes.add(rec["table_pattern"])
+        assert (rec["camera"] == "front") == (rec["state"] == "hanging") == (rec["table_pattern"] == "scene:lab")
+        assert rec["garment_pattern"].startswith("cloth:")
+        # Every visible landmark lies on the rendered garment (mask), within a pixel.
+        import cv2
+
+        mask = cv2.imread(str(tmp_path / "masks" / f"{i:06d}.png"), cv2.IMREAD_GRAYSCALE) > 0
+        mask = cv2.dilate(mask.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+        for (u, v), vis in zip(rec["landmarks_px"], rec["landmarks_visible"], strict=True):
+            if vis:
+                assert mask[int(round(v)), int(round(u))], (i, u, v)
+    assert scenes == {"scene:lab", "scene:floor"}
+    assert len(read_inlab(tmp_path / "info.csv", left_right="image")) == 6

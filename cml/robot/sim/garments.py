@@ -110,6 +110,8 @@ class Garment:
         points: extra named vertices (``shoulder_left``, ``armpit_right``, ``crotch``, ``corner_*`` ...) plus
             every landmark name.
         spacing_m: the triangulation spacing.
+        back_vertex: two-layer garments (:func:`two_layer`): (N,) the back-panel twin of each vertex (itself on a
+            seam, where front and back are one vertex); ``None`` for a single sheet.
     """
 
     kind: str
@@ -120,6 +122,12 @@ class Garment:
     landmark_vertex: np.ndarray
     points: dict[str, int] = field(default_factory=dict)
     spacing_m: float = 0.04
+    back_vertex: np.ndarray | None = None
+
+    @property
+    def layers(self) -> int:
+        """1 for a single sheet, 2 for front and back panels joined at the seams."""
+        return 1 if self.back_vertex is None else 2
 
     @property
     def category(self) -> int:
@@ -178,6 +186,104 @@ def make_garment(
     uv = (verts2d - lo) / np.maximum(hi - lo, 1e-9)
     vertices = np.concatenate([verts2d, np.zeros((len(verts2d), 1))], axis=1)
     return Garment(kind, p, vertices, tris.astype(np.int32), uv, lm, points, spacing_m)
+
+
+#: The openings of each garment type, as pairs of named outline corners: the outline between the two (the shorter
+#: way round) is open, so front and back panels are separate there; everywhere else the outline is a seam.
+OPENINGS: dict[str, tuple[tuple[str, str], ...]] = {
+    "tee": (("left_collar", "right_collar"), ("cuff_top_left", "cuff_bottom_left"),
+            ("cuff_top_right", "cuff_bottom_right"), ("left_hem", "right_hem")),
+    "long_sleeve": (("left_collar", "right_collar"), ("cuff_top_left", "cuff_bottom_left"),
+                    ("cuff_top_right", "cuff_bottom_right"), ("left_hem", "right_hem")),
+    "tank": (("left_collar", "right_collar"), ("shoulder_left", "left_sleeve"), ("shoulder_right", "right_sleeve"),
+             ("left_hem", "right_hem")),
+    "shorts": (("left_waistline", "right_waistline"), ("leg_outer_left", "leg_inner_left"),
+               ("leg_outer_right", "leg_inner_right")),
+    "trousers": (("left_waistline", "right_waistline"), ("leg_outer_left", "leg_inner_left"),
+                 ("leg_outer_right", "leg_inner_right")),
+    "skirt": (("left_waistline", "right_waistline"), ("left_hem", "right_hem")),
+}  # fmt: skip
+
+
+def boundary_loop(triangles: np.ndarray) -> np.ndarray:
+    """The outline of a sheet as one loop of vertex ids, counter-clockwise seen from ``+z``.
+
+    Args:
+        triangles: (T, 3) counter-clockwise triangles of a sheet whose outline is one closed curve.
+
+    Raises:
+        ValueError: when the boundary is not one simple loop.
+    """
+    edges = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
+    key = np.sort(edges, axis=1)
+    _, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    outer = edges[counts[inverse.ravel()] == 1]
+    following = {int(a): int(b) for a, b in outer}
+    if len(following) != len(outer):
+        raise ValueError("the outline touches itself (a vertex starts two boundary edges)")
+    start = int(outer[0, 0])
+    loop = [start]
+    while (nxt := following[loop[-1]]) != start:
+        loop.append(nxt)
+        if len(loop) > len(outer):
+            raise ValueError("the outline is not one closed loop")
+    if len(loop) != len(outer):
+        raise ValueError(f"the outline has {len(outer)} boundary edges but one loop holds {len(loop)}: holes?")
+    return np.array(loop, np.int64)
+
+
+def _arc_inside(loop: np.ndarray, a: int, b: int) -> np.ndarray:
+    """The vertices strictly between ``a`` and ``b`` along ``loop``, the shorter way round."""
+    i, j = int(np.flatnonzero(loop == a)[0]), int(np.flatnonzero(loop == b)[0])
+    n = len(loop)
+    forward = loop[(i + 1 + np.arange((j - i - 1) % n)) % n]
+    backward = loop[(j + 1 + np.arange((i - j - 1) % n)) % n]
+    return forward if len(forward) <= len(backward) else backward
+
+
+def two_layer(garment: Garment, gap_m: float = 0.006) -> Garment:
+    """Front and back panels joined at the seams: the garment as it is sewn, for physics that drapes like cloth.
+
+    The back panel is a copy of the front sheet below it (``z = -gap_m / 2``, the front at ``+gap_m / 2``); outline
+    vertices on a seam are shared by both panels (at ``z = 0``), those strictly inside an opening of
+    :data:`OPENINGS` (neckline, cuffs, hem, waist, leg openings) and all inner vertices have a twin on the back.
+    Landmarks stay on their front-panel vertices (on a seam corner they belong to both panels). A towel has no back
+    and is returned unchanged.
+
+    Args:
+        garment: a single sheet from :func:`make_garment`.
+        gap_m: initial distance between the panels (more than twice the cloth's collision radius).
+
+    Returns:
+        A garment whose first ``garment.num_vertices`` vertices are the front panel; ``back_vertex`` maps each to
+        its back twin. Back triangles are counter-clockwise seen from ``-z`` (the outside of the back panel).
+    """
+    if garment.back_vertex is not None or garment.kind not in OPENINGS:
+        return garment
+    if not gap_m > 0:
+        raise ValueError(f"gap_m must be > 0, got {gap_m}")
+    n = garment.num_vertices
+    loop = boundary_loop(garment.triangles)
+    open_inside = np.concatenate([_arc_inside(loop, garment.points[a], garment.points[b])
+                                  for a, b in OPENINGS[garment.kind]])  # fmt: skip
+    seam = np.zeros(n, bool)
+    seam[loop] = True
+    seam[open_inside] = False
+    twin = np.arange(n, dtype=np.int64)
+    doubled = np.flatnonzero(~seam)
+    twin[doubled] = n + np.arange(len(doubled))
+    front = garment.vertices.copy()
+    front[:, 2] = np.where(seam, 0.0, 0.5 * gap_m)
+    back = garment.vertices[doubled].copy()
+    back[:, 2] = -0.5 * gap_m
+    back_triangles = twin[garment.triangles][:, ::-1]
+    return replace(
+        garment,
+        vertices=np.concatenate([front, back]),
+        triangles=np.concatenate([garment.triangles, back_triangles]).astype(np.int32),
+        uv=np.concatenate([garment.uv, garment.uv[doubled]]),
+        back_vertex=twin,
+    )
 
 
 # ---------------------------------------------------------------------------------------------- outlines

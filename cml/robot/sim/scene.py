@@ -17,10 +17,19 @@ import numpy as np
 
 from cml.robot.geometry import fovy_from_focal, intrinsics_from_fovy
 from cml.robot.sim.garments import Garment
+from cml.robot.sim.materials import Cloth, cloth_texture, png_bytes, wall_texture, wood_texture
 
 NUM_GRIPPERS = 2
 GRIPPER_GROUP = 3  # geom group not drawn by the default renderer options: grippers are invisible
 PATTERNS: tuple[str, ...] = ("plain", "checker", "gradient", "grid", "speckle")
+#: Surroundings: ``table`` (a patterned plane), ``lab`` (the In-Lab scene: wooden table, a wall behind, two white
+#: robot arms holding the grippers, drawn), ``floor`` (the CTU scene: wooden boards seen from above).
+SCENES: tuple[str, ...] = ("table", "lab", "floor")
+#: The lab scene's wall: distance behind the garment plane ``y = 0``, metres.
+WALL_Y_M = 0.75
+#: The drawn arms (lab scene): parts of each arm, in the order :func:`arm_part_poses` returns them.
+ARM_PARTS: tuple[str, ...] = ("base", "upper", "fore", "shoulder", "elbow", "wrist", "hand", "finger_a", "finger_b")
+ARM_UPPER_M, ARM_FORE_M, ARM_BASE_HEIGHT_M = 0.42, 0.45, 0.33
 
 
 @dataclass(frozen=True)
@@ -126,6 +135,9 @@ class Appearance:
         ambient: ambient intensity.
         backdrop_rgb: colour of the surroundings (a gradient skybox) seen beyond the table.
         camera_jitter: per camera name ``(dx, dy, dz, dlookat_x, dlookat_y, dfovy_deg)``.
+        cloth: a procedural cloth material (:mod:`cml.robot.sim.materials`) instead of ``garment_pattern``.
+        scene: one of :data:`SCENES`.
+        scene_seed: seed of the scene's procedural textures (boards, wall).
     """
 
     garment_rgb: tuple[float, float, float] = (0.75, 0.2, 0.2)
@@ -141,6 +153,9 @@ class Appearance:
     ambient: float = 0.3
     backdrop_rgb: tuple[float, float, float] = (0.35, 0.38, 0.42)
     camera_jitter: dict[str, tuple[float, ...]] = field(default_factory=dict)
+    cloth: Cloth | None = None
+    scene: str = "table"
+    scene_seed: int = 0
 
     def jittered(self, camera: CameraSpec) -> CameraSpec:
         """The camera moved by this appearance's jitter for it (unchanged when there is none)."""
@@ -204,6 +219,120 @@ def _texture(name: str, pattern: str, rgb1: tuple[float, ...], rgb2: tuple[float
     return f'<texture {common} builtin="flat" mark="random" random="0.08" markrgb="{_f(rgb2)}"/>'
 
 
+def build_assets(appearance: Appearance) -> dict[str, bytes]:
+    """The in-memory texture files ``build_mjcf(..., appearance)`` refers to (pass them to
+    ``mujoco.MjModel.from_xml_string(xml, assets)``)."""
+    assets: dict[str, bytes] = {}
+    if appearance.cloth is not None:
+        assets["garment.png"] = png_bytes(cloth_texture(appearance.cloth))
+    if appearance.scene in ("lab", "floor"):
+        rng = np.random.default_rng(appearance.scene_seed)
+        assets["wood.png"] = png_bytes(wood_texture(rng))
+        assets["wall.png"] = png_bytes(wall_texture(rng))
+    return assets
+
+
+def _quat_z_to(direction: np.ndarray) -> np.ndarray:
+    """(4,) unit quaternion (w, x, y, z) turning ``+z`` onto ``direction``."""
+    d = np.asarray(direction, np.float64) / np.linalg.norm(direction)
+    z = np.array([0.0, 0.0, 1.0])
+    axis = np.cross(z, d)
+    s = float(np.linalg.norm(axis))
+    c = float(z @ d)
+    if s < 1e-9:
+        return np.array([1.0, 0.0, 0.0, 0.0]) if c > 0 else np.array([0.0, 1.0, 0.0, 0.0])
+    half = 0.5 * np.arctan2(s, c)
+    return np.concatenate([[np.cos(half)], np.sin(half) * axis / s])
+
+
+def arm_part_poses(gripper_xyz: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Where the drawn arm holding a gripper at ``gripper_xyz`` puts each of :data:`ARM_PARTS` (lab scene).
+
+    The arm stands on the table behind the garment, beside it; its hand is above the grasp, pointing down, the
+    fingers pinching the cloth; the elbow (two-link inverse kinematics) bends outwards and up. Visual only.
+
+    Returns:
+        Per part ``(position (3,), quaternion (4,) w x y z)``: the part's body frame, whose ``+z`` is the part's
+        long axis.
+    """
+    g = np.asarray(gripper_xyz, np.float64)
+    side = 1.0 if g[0] >= 0 else -1.0
+    base = np.array([g[0] + side * 0.28, 0.32, 0.0])
+    shoulder = base + np.array([0.0, 0.0, ARM_BASE_HEIGHT_M])
+    wrist = g + np.array([0.0, 0.0, 0.16])
+    d = wrist - shoulder
+    dist = float(np.clip(np.linalg.norm(d), 1e-6, ARM_UPPER_M + ARM_FORE_M - 1e-3))
+    unit = d / np.linalg.norm(d)
+    bend = np.array([side, 0.3, 1.0])
+    bend -= (bend @ unit) * unit
+    bend /= np.linalg.norm(bend)
+    a = (ARM_UPPER_M**2 - ARM_FORE_M**2 + dist**2) / (2 * dist)
+    elbow = shoulder + a * unit + np.sqrt(max(ARM_UPPER_M**2 - a**2, 0.0)) * bend
+    wrist = elbow + ARM_FORE_M * (wrist - elbow) / np.linalg.norm(wrist - elbow)
+    up = np.array([0.0, 0.0, 1.0])
+    down = np.array([0.0, 0.0, -1.0])
+    hand = wrist + np.array([0.0, 0.0, -0.07])
+    return [
+        (0.5 * (base + shoulder), _quat_z_to(up)),
+        (0.5 * (shoulder + elbow), _quat_z_to(elbow - shoulder)),
+        (0.5 * (elbow + wrist), _quat_z_to(wrist - elbow)),
+        (shoulder, _quat_z_to(np.array([0.0, 1.0, 0.0]))),
+        (elbow, _quat_z_to(np.array([0.0, 1.0, 0.0]))),
+        (wrist, _quat_z_to(np.array([0.0, 1.0, 0.0]))),
+        (hand, _quat_z_to(down)),
+        (g + np.array([0.0, -0.014, 0.035]), _quat_z_to(down)),
+        (g + np.array([0.0, 0.014, 0.035]), _quat_z_to(down)),
+    ]
+
+
+def _arm_bodies() -> str:
+    white, dark, grey = "0.93 0.93 0.92 1", "0.18 0.18 0.2 1", "0.55 0.56 0.58 1"
+    shapes = {
+        "base": f'type="cylinder" size="0.075 {ARM_BASE_HEIGHT_M / 2:.6g}" rgba="{white}"',
+        "upper": f'type="capsule" size="0.055 {ARM_UPPER_M / 2 - 0.04:.6g}" rgba="{white}"',
+        "fore": f'type="capsule" size="0.05 {ARM_FORE_M / 2 - 0.04:.6g}" rgba="{white}"',
+        "shoulder": f'type="cylinder" size="0.065 0.07" rgba="{dark}"',
+        "elbow": f'type="cylinder" size="0.06 0.065" rgba="{dark}"',
+        "wrist": f'type="cylinder" size="0.05 0.06" rgba="{white}"',
+        "hand": 'type="box" size="0.045 0.09 0.04" rgba="0.96 0.96 0.96 1"',
+        "finger_a": f'type="box" size="0.012 0.006 0.028" rgba="{grey}"',
+        "finger_b": f'type="box" size="0.012 0.006 0.028" rgba="{grey}"',
+    }
+    return "\n".join(
+        f'<body name="arm{i}_{part}" mocap="true" pos="0 0 -5">'
+        f'<geom {shapes[part]} contype="0" conaffinity="0"/></body>'
+        for i in range(NUM_GRIPPERS)
+        for part in ARM_PARTS
+    )
+
+
+def _surroundings(appearance: Appearance, friction: float) -> tuple[str, str]:
+    """``(asset xml, worldbody xml)`` of the table/floor, wall and arms of ``appearance.scene``."""
+    if appearance.scene not in SCENES:
+        raise ValueError(f"unknown scene {appearance.scene!r}; known: {', '.join(SCENES)}")
+    fr = f'friction="{friction} 0.005 0.0001"'
+    if appearance.scene == "table":
+        asset = (
+            _texture("table_tex", appearance.table_pattern, appearance.table_rgb, appearance.table_rgb2)
+            + f'<material name="table_mat" texture="table_tex" texuniform="true" specular="0.05" '
+            f'texrepeat="{appearance.table_repeat:.6g} {appearance.table_repeat:.6g}"/>'
+        )
+        return asset, f'<geom name="table" type="plane" size="3 3 0.05" material="table_mat" {fr}/>'
+    asset = (
+        '<texture name="wood_tex" type="2d" file="wood.png"/>'
+        '<material name="table_mat" texture="wood_tex" texuniform="true" texrepeat="0.9 0.9" specular="0.08"/>'
+        '<texture name="wall_tex" type="2d" file="wall.png"/>'
+        '<material name="wall_mat" texture="wall_tex" texuniform="true" texrepeat="0.3 0.3" specular="0.0"/>'
+    )
+    body = f'<geom name="table" type="plane" size="3 3 0.05" material="table_mat" {fr}/>'
+    if appearance.scene == "lab":
+        body += (
+            f'<geom name="wall" type="box" pos="0 {WALL_Y_M + 0.05} 1.5" size="3 0.05 1.5" material="wall_mat" '
+            'contype="0" conaffinity="0"/>' + _arm_bodies()
+        )
+    return asset, body
+
+
 def build_mjcf(
     garment: Garment,
     physics: PhysicsConfig | None = None,
@@ -212,7 +341,8 @@ def build_mjcf(
 ) -> str:
     """The MJCF text of the world with ``garment`` lying flat (its rest shape) just above the table.
 
-    Camera jitter from ``appearance`` is applied here, so the compiled cameras are the jittered ones.
+    Camera jitter from ``appearance`` is applied here, so the compiled cameras are the jittered ones. Procedural
+    textures are files of :func:`build_assets` (compile with ``MjModel.from_xml_string(xml, build_assets(a))``).
     """
     physics = physics or PhysicsConfig()
     appearance = appearance or Appearance()
@@ -239,6 +369,16 @@ def build_mjcf(
         for i in range(NUM_GRIPPERS)
     )
     selfcollide = physics.selfcollide_mode if physics.selfcollide else "none"
+    surroundings_asset, surroundings_body = _surroundings(appearance, physics.friction)
+    if appearance.cloth is not None:
+        garment_asset = ('<texture name="garment_tex" type="2d" file="garment.png"/>'
+                         '<material name="garment_mat" texture="garment_tex" texrepeat="1 1" specular="0.03"/>')
+    else:
+        garment_asset = (
+            _texture("garment_tex", appearance.garment_pattern, appearance.garment_rgb, appearance.garment_rgb2)
+            + f'<material name="garment_mat" texture="garment_tex" specular="0.05" '
+            f'texrepeat="{appearance.garment_repeat:.6g} {appearance.garment_repeat:.6g}"/>'
+        )
     return f"""<mujoco model="garment_world">
   <compiler autolimits="true"/>
   <option timestep="{physics.timestep_s}" solver="CG" integrator="discrete" iterations="{physics.iterations}"/>
@@ -251,17 +391,13 @@ def build_mjcf(
   <asset>
     <texture name="backdrop" type="skybox" builtin="gradient" width="64" height="64"
              rgb1="{_f(appearance.backdrop_rgb)}" rgb2="{_f(np.asarray(appearance.backdrop_rgb) * 0.4)}"/>
-    {_texture("table_tex", appearance.table_pattern, appearance.table_rgb, appearance.table_rgb2)}
-    <material name="table_mat" texture="table_tex" texuniform="true" specular="0.05"
-              texrepeat="{appearance.table_repeat:.6g} {appearance.table_repeat:.6g}"/>
-    {_texture("garment_tex", appearance.garment_pattern, appearance.garment_rgb, appearance.garment_rgb2)}
-    <material name="garment_mat" texture="garment_tex"
-              texrepeat="{appearance.garment_repeat:.6g} {appearance.garment_repeat:.6g}" specular="0.05"/>
+    {surroundings_asset}
+    {garment_asset}
   </asset>
   <worldbody>
     <light name="key" directional="true" pos="0 0 3" dir="{_f(appearance.light_dir)}"
            diffuse="{_f([appearance.light_diffuse] * 3)}" specular="0.1 0.1 0.1" castshadow="false"/>
-    <geom name="table" type="plane" size="3 3 0.05" material="table_mat" friction="{physics.friction} 0.005 0.0001"/>
+    {surroundings_body}
     {chr(10).join(cams)}
     {grippers}
     <flexcomp name="cloth" type="direct" dim="2" radius="{physics.radius_m}" mass="{mass:.6g}" material="garment_mat"

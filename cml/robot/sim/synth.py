@@ -22,6 +22,12 @@ Modes:
 * ``physical``: the garment is picked at random points, lifted, dropped and settled (1-2 drops) in MuJoCo, or
   (:data:`HANGING_FRACTION` of the samples) hangs from the two grippers as in the In-Lab scene, seen by the
   ``front`` camera.
+* ``realistic``: the real robot scenes. Garments are sewn (front and back panels joined at the seams,
+  :func:`~cml.robot.sim.garments.two_layer`) from procedural cloth (jersey, denim, knit, stripes, prints,
+  :mod:`~cml.robot.sim.materials`). :data:`LAB_FRACTION` of the samples are the In-Lab scene: the garment, held at
+  its shoulders or waist corners by two drawn robot arms, drapes under gravity in MuJoCo in front of a wall, above
+  a wooden table, seen by a front camera framed around it; the rest are the CTU scene: the garment flat, wrinkled
+  or folded on wooden boards, seen from above. Frames get camera noise, blur and JPEG compression.
 """
 
 from __future__ import annotations
@@ -38,16 +44,25 @@ from pathlib import Path
 import numpy as np
 
 from cml.data import inlab
-from cml.robot.sim.garments import DEFAULT_PARAMS, GARMENT_TYPES, make_garment
-from cml.robot.sim.scene import DEFAULT_CAMERAS, sample_appearance
+from cml.robot.interface import Observation
+from cml.robot.sim.garments import DEFAULT_PARAMS, GARMENT_TYPES, Garment, GarmentParams, make_garment, two_layer
+from cml.robot.sim.materials import camera_effects, sample_cloth
+from cml.robot.sim.scene import DEFAULT_CAMERAS, Appearance, CameraSpec, PhysicsConfig, sample_appearance
 from cml.robot.sim.states import GEOMETRIC_STATES, apply_folds, jitter_fold, random_folds, state_folds
 
 GENERATOR_VERSION = "1.0"
-MODES = ("geometric", "physical")
+MODES = ("geometric", "physical", "realistic")
 CAMERAS = ("top", "oblique")
 SPLITS = ("train",) * 8 + ("val", "test")
 #: Share of ``physical`` samples that hang from the two grippers (the In-Lab scene, seen by the ``front`` camera).
 HANGING_FRACTION = 0.3
+#: Share of ``realistic`` samples in the In-Lab scene (the rest are the CTU scene).
+LAB_FRACTION = 0.6
+#: Mesh spacing per mode when none is given: the realistic garments have two panels, so a coarser mesh keeps the
+#: draping simulation about as fast as one sheet at 0.035 m.
+DEFAULT_SPACING_M = {"geometric": 0.035, "physical": 0.035, "realistic": 0.045}
+#: Cloth of the realistic mode: softer than the default sheet (young 5e6 instead of 5e7), so sleeves and legs fall.
+REALISTIC_PHYSICS = PhysicsConfig(young=5e6)
 
 @dataclass(frozen=True)
 class SynthConfig:
@@ -63,7 +78,7 @@ class SynthConfig:
         height_px: image height.
         garments: garment types to draw from (uniformly).
         cameras: camera names to draw from (uniformly).
-        spacing_m: mesh spacing.
+        spacing_m: mesh spacing (``None``: :data:`DEFAULT_SPACING_M` of the mode).
         image_format: ``jpg`` or ``png``.
     """
 
@@ -76,8 +91,13 @@ class SynthConfig:
     height_px: int = 480
     garments: tuple[str, ...] = GARMENT_TYPES
     cameras: tuple[str, ...] = CAMERAS
-    spacing_m: float = 0.035
+    spacing_m: float | None = None
     image_format: str = "jpg"
+
+    @property
+    def spacing(self) -> float:
+        """The mesh spacing this configuration uses, metres."""
+        return DEFAULT_SPACING_M[self.mode] if self.spacing_m is None else float(self.spacing_m)
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming the bad field."""
@@ -93,6 +113,8 @@ class SynthConfig:
             raise ValueError(f"cameras must be a non-empty subset of {sorted(known)}, got {self.cameras}")
         if self.image_format not in ("jpg", "png"):
             raise ValueError(f"image_format must be jpg or png, got {self.image_format!r}")
+        if not self.spacing > 0:
+            raise ValueError(f"spacing_m must be > 0, got {self.spacing_m}")
         if self.width_px < 16 or self.height_px < 16:
             raise ValueError(f"image size {self.width_px}x{self.height_px} too small")
 
@@ -114,19 +136,90 @@ def _rotate(vertices: np.ndarray, angle_rad: float, shift_xy: np.ndarray) -> np.
     return out
 
 
-def make_sample(cfg: SynthConfig, index: int) -> dict[str, object]:
-    """Generate, render and write sample ``index``; return its ground-truth record (also written as JSON)."""
-    import cv2
-
-    from cml.robot.sim.world import GarmentWorld
-
-    out = Path(cfg.out_dir)
-    rng = sample_rng(cfg.seed, index)
-    kind = cfg.garments[int(rng.integers(len(cfg.garments)))]
+def _garment_size(kind: str, rng: np.random.Generator) -> GarmentParams:
     params = DEFAULT_PARAMS[kind].scaled(float(rng.uniform(0.85, 1.15)), float(rng.uniform(0.9, 1.1)))
     if params.sleeve_length_m > 0 and kind in ("tee", "long_sleeve"):
         params = replace(params, sleeve_length_m=params.sleeve_length_m * float(rng.uniform(0.8, 1.2)))
-    garment = make_garment(kind, params, cfg.spacing_m)
+    return params
+
+
+def _wrinkled(vertices: np.ndarray, rng: np.random.Generator, amplitude_m: float) -> np.ndarray:
+    """``vertices`` lifted by a smooth random field of up to ``amplitude_m`` (wrinkles of a garment spread by hand)."""
+    v = vertices.copy()
+    lift = np.zeros(len(v))
+    for _ in range(4):
+        k = rng.uniform(8.0, 25.0)
+        d = rng.normal(size=2)
+        d /= np.linalg.norm(d)
+        lift += np.sin(k * (v[:, :2] @ d) + rng.uniform(0, 2 * np.pi)) * rng.uniform(0.3, 1.0)
+    v[:, 2] += amplitude_m * (lift - lift.min()) / max(float(np.ptp(lift)), 1e-9)
+    return v
+
+
+def _framing(rng: np.random.Generator, name: str, target_m: np.ndarray, extent_m: float, width_px: int,
+             height_px: int, front: bool) -> CameraSpec:  # fmt: skip
+    """A camera whose view holds a garment of ``extent_m`` around ``target_m`` at a random fill of the image height
+    (the In-Lab front camera: 38-60 %; the CTU top camera: 55-85 %), slightly off-centre and tilted."""
+    fovy = float(rng.uniform(40.0, 52.0))
+    fill = rng.uniform(0.38, 0.6) if front else rng.uniform(0.55, 0.85)
+    dist = extent_m / (2.0 * fill * np.tan(np.deg2rad(fovy) / 2))
+    look = target_m + np.array([*rng.uniform(-0.06, 0.06, 2), 0.0]) * extent_m
+    if front:
+        pos = look + np.array([rng.uniform(-0.1, 0.1) * dist, -dist, rng.uniform(0.0, 0.2) * dist])
+    else:
+        pos = look + np.array([*rng.uniform(-0.08, 0.08, 2) * dist, dist])
+    return CameraSpec(name, tuple(float(x) for x in pos), tuple(float(x) for x in look), fovy, width_px, height_px)  # type: ignore[arg-type]
+
+
+def _realistic_scene(
+    cfg: SynthConfig, garment: Garment, rng: np.random.Generator
+) -> tuple[str, str, Appearance, CameraSpec, list[dict[str, object]] | None, np.ndarray | None]:
+    """Draw the scene of a realistic sample: ``(state, camera name, appearance, camera, folds, vertices)``; the
+    vertices are ``None`` for the lab scene (physics places the cloth)."""
+    lab = rng.random() < LAB_FRACTION
+    cloth = sample_cloth(rng)
+    scene_seed = int(rng.integers(2**31))
+    extent = float(np.ptp(garment.vertices[:, :2], axis=0).max())
+    if lab:
+        length = float(np.ptp(garment.vertices[:, 1]))
+        held_z = max(0.75, length + 0.12)
+        camera = _framing(rng, "front", np.array([0.0, 0.0, held_z - 0.45 * length]), max(length, 0.7 * extent),
+                          cfg.width_px, cfg.height_px, front=True)  # fmt: skip
+        light = (float(rng.uniform(-0.4, 0.4)), float(rng.uniform(0.3, 0.9)), -1.0)
+        app = Appearance(cloth=cloth, scene="lab", scene_seed=scene_seed, light_dir=light,
+                         light_diffuse=float(rng.uniform(0.45, 0.75)),
+                         ambient=float(rng.uniform(0.3, 0.5)))  # fmt: skip
+        return "hanging", "front", app, camera, None, None
+    choices = (*GEOMETRIC_STATES, "random_folds")
+    state = choices[int(rng.integers(len(choices)))]
+    if state == "random_folds":
+        folds = random_folds(garment, rng, int(rng.integers(1, 3)))
+    else:
+        folds = [jitter_fold(f, rng) for f in state_folds(garment, state)]
+    v = apply_folds(garment.vertices, folds)
+    v = _rotate(v, float(rng.uniform(-0.8, 0.8)), np.zeros(2))
+    v = _wrinkled(v, rng, float(rng.uniform(0.0, 0.025)))
+    v[:, 2] += REALISTIC_PHYSICS.radius_m + 1e-4 - v[:, 2].min()
+    centre = 0.5 * (v[:, :2].min(0) + v[:, :2].max(0))
+    camera = _framing(rng, "top", np.array([centre[0], centre[1], 0.0]), float(np.ptp(v[:, :2], axis=0).max()),
+                      cfg.width_px, cfg.height_px, front=False)  # fmt: skip
+    tilt = rng.uniform(-0.5, 0.5, 2)
+    app = Appearance(cloth=cloth, scene="floor", scene_seed=scene_seed,
+                     light_dir=(float(tilt[0]), float(tilt[1]), -1.0), light_diffuse=float(rng.uniform(0.4, 0.7)),
+                     ambient=float(rng.uniform(0.3, 0.5)))  # fmt: skip
+    return state, "top", app, camera, [asdict(f) for f in folds], v
+
+
+def make_sample(cfg: SynthConfig, index: int) -> dict[str, object]:
+    """Generate, render and write sample ``index``; return its ground-truth record (also written as JSON)."""
+    from cml.robot.sim.world import GarmentWorld
+
+    rng = sample_rng(cfg.seed, index)
+    kind = cfg.garments[int(rng.integers(len(cfg.garments)))]
+    params = _garment_size(kind, rng)
+    garment = make_garment(kind, params, cfg.spacing)
+    if cfg.mode == "realistic":
+        return _make_realistic(cfg, index, rng, two_layer(garment))
     appearance = sample_appearance(rng)
     cam_name = cfg.cameras[int(rng.integers(len(cfg.cameras)))]
     hanging = cfg.mode == "physical" and rng.random() < HANGING_FRACTION
@@ -158,6 +251,52 @@ def make_sample(cfg: SynthConfig, index: int) -> dict[str, object]:
         vertices_hash = _hash(world.vertices())
     finally:
         world.close()
+    return _write_sample(cfg, index, obs, garment, state=state, folds=folds_rec, camera=cam_name,
+                         vertices_hash=vertices_hash, garment_pattern=appearance.garment_pattern,
+                         table_pattern=appearance.table_pattern, rgb=obs.rgb, jpeg_quality=95)  # fmt: skip
+
+
+def _make_realistic(cfg: SynthConfig, index: int, rng: np.random.Generator, garment: Garment) -> dict[str, object]:
+    from cml.robot.sim.world import GarmentWorld
+
+    state, cam_name, appearance, camera, folds_rec, vertices = _realistic_scene(cfg, garment, rng)
+    world = GarmentWorld(garment, physics=REALISTIC_PHYSICS, appearance=appearance, cameras=(camera,))
+    try:
+        if vertices is None:
+            world.hang(settle_s=1.2, rng=rng, ruffle_m=0.012)
+        else:
+            world.set_vertices(vertices)
+        obs = world.observe(cam_name)
+        vertices_hash = _hash(world.vertices())
+    finally:
+        world.close()
+    rgb, quality = camera_effects(obs.rgb, rng)
+    assert appearance.cloth is not None
+    return _write_sample(cfg, index, obs, garment, state=state, folds=folds_rec or [], camera=cam_name,
+                         vertices_hash=vertices_hash, garment_pattern=f"cloth:{appearance.cloth.kind}",
+                         table_pattern=f"scene:{appearance.scene}", rgb=rgb, jpeg_quality=quality)  # fmt: skip
+
+
+def _write_sample(
+    cfg: SynthConfig,
+    index: int,
+    obs: Observation,
+    garment: Garment,
+    *,
+    state: str,
+    folds: list[dict[str, object]],
+    camera: str,
+    vertices_hash: str,
+    garment_pattern: str,
+    table_pattern: str,
+    rgb: np.ndarray,
+    jpeg_quality: int,
+) -> dict[str, object]:
+    """Write a rendered sample's image (``rgb``, which may differ from ``obs.rgb`` by camera effects), depth, mask
+    and ground truth; return its record."""
+    import cv2
+
+    out = Path(cfg.out_dir)
     assert obs.mask is not None and obs.landmarks_px is not None
     assert obs.landmarks_visible is not None and obs.landmarks_in_picture is not None
     ys, xs = np.nonzero(obs.mask)
@@ -169,8 +308,8 @@ def make_sample(cfg: SynthConfig, index: int) -> dict[str, object]:
     for sub in ("images", "depth", "masks", "gt"):
         (out / sub).mkdir(parents=True, exist_ok=True)
     rgb_path = out / "images" / name
-    params_jpg = [int(cv2.IMWRITE_JPEG_QUALITY), 95] if cfg.image_format == "jpg" else []
-    _atomic_image(rgb_path, obs.rgb[..., ::-1], params_jpg)
+    params_jpg = [int(cv2.IMWRITE_JPEG_QUALITY), int(jpeg_quality)] if cfg.image_format == "jpg" else []
+    _atomic_image(rgb_path, rgb[..., ::-1], params_jpg)
     depth_mm = np.clip(np.round(obs.depth * 1000.0), 0, 65535).astype(np.uint16)
     _atomic_image(out / "depth" / f"{stem(index)}.png", depth_mm, [])
     _atomic_image(out / "masks" / f"{stem(index)}.png", obs.mask.astype(np.uint8) * 255, [])
@@ -178,13 +317,13 @@ def make_sample(cfg: SynthConfig, index: int) -> dict[str, object]:
         "index": index,
         "image_name": name,
         "split": SPLITS[index % len(SPLITS)],
-        "garment": kind,
-        "params": asdict(params),
+        "garment": garment.kind,
+        "params": asdict(garment.params),
         "category": garment.category,
         "category_type": garment.category_type,
         "state": state,
-        "folds": folds_rec,
-        "camera": cam_name,
+        "folds": folds,
+        "camera": camera,
         "intrinsics": obs.intrinsics.tolist(),
         "extrinsics": obs.extrinsics.tolist(),
         "bbox": bbox,
@@ -194,10 +333,10 @@ def make_sample(cfg: SynthConfig, index: int) -> dict[str, object]:
         "landmarks_xyz": [None if np.isnan(p[0]) else p.tolist() for p in obs.landmarks_xyz]
         if obs.landmarks_xyz is not None
         else None,
-        "garment_pattern": appearance.garment_pattern,
-        "table_pattern": appearance.table_pattern,
+        "garment_pattern": garment_pattern,
+        "table_pattern": table_pattern,
         "vertices_sha256": vertices_hash,
-        "rgb_sha256": _hash(obs.rgb),
+        "rgb_sha256": _hash(rgb),
     }
     gt = out / "gt" / f"{stem(index)}.json"
     tmp = gt.with_suffix(".json.tmp")
@@ -264,7 +403,7 @@ def generate(cfg: SynthConfig) -> dict[str, object]:
     manifest_path = out / "manifest.json"
     settings = {
         "seed": cfg.seed, "mode": cfg.mode, "width_px": cfg.width_px, "height_px": cfg.height_px,
-        "garments": list(cfg.garments), "cameras": list(cfg.cameras), "spacing_m": cfg.spacing_m,
+        "garments": list(cfg.garments), "cameras": list(cfg.cameras), "spacing_m": cfg.spacing,
         "image_format": cfg.image_format, "generator_version": GENERATOR_VERSION,
     }  # fmt: skip
     if manifest_path.is_file():
@@ -316,7 +455,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--size", type=int, nargs=2, metavar=("W", "H"), default=(640, 480))
     ap.add_argument("--garments", nargs="+", choices=GARMENT_TYPES, default=list(GARMENT_TYPES))
     ap.add_argument("--cameras", nargs="+", choices=CAMERAS, default=list(CAMERAS))
-    ap.add_argument("--spacing", type=float, default=0.035, help="mesh spacing, metres")
+    ap.add_argument("--spacing", type=float, default=None,
+                    help=f"mesh spacing, metres (default per mode: {DEFAULT_SPACING_M})")
     ap.add_argument("--format", choices=("jpg", "png"), default="jpg")
     a = ap.parse_args(argv)
     cfg = SynthConfig(

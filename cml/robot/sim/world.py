@@ -18,11 +18,14 @@ from cml.robot.interface import Observation, Workspace, WorkspaceError
 from cml.robot.sim.garments import CATEGORY_TYPE_LOWER, CATEGORY_TYPE_UPPER, Garment
 from cml.robot.sim.render import FrameRenderer, camera_extrinsics, camera_intrinsics, landmark_visibility
 from cml.robot.sim.scene import (
+    ARM_PARTS,
     DEFAULT_CAMERAS,
     NUM_GRIPPERS,
     Appearance,
     CameraSpec,
     PhysicsConfig,
+    arm_part_poses,
+    build_assets,
     build_mjcf,
 )
 from cml.robot.sim.states import GEOMETRIC_STATES, INITIAL_STATES, LAYER_M, geometric_state
@@ -80,7 +83,9 @@ class GarmentWorld:
         self.grasp_radius_m = grasp_radius_m
         self.state = "flat"
         self.last_pick: PickPlaceResult | None = None
-        self.model = mujoco.MjModel.from_xml_string(build_mjcf(garment, physics, appearance, cameras))
+        self.model = mujoco.MjModel.from_xml_string(
+            build_mjcf(garment, physics, appearance, cameras), build_assets(appearance)
+        )
         self.data = mujoco.MjData(self.model)
         m = self.model
         n = garment.num_vertices
@@ -292,9 +297,13 @@ class GarmentWorld:
             self.release(0)
             self.step(int(round(1.0 / dt)))
 
-    def hang(self, settle_s: float = 0.8) -> None:
+    def hang(self, settle_s: float = 0.8, rng: np.random.Generator | None = None, ruffle_m: float = 0.0) -> None:
         """Hold the garment up in the vertical plane ``y = 0`` by two points (shoulders / waist corners / top
         corners), front towards ``-y``, and let it hang for ``settle_s``; both grippers stay closed.
+
+        ``ruffle_m`` (with ``rng``) starts the cloth that far out of its plane in a smooth random pattern: a real
+        garment is never hung perfectly flat, and without it a perfectly planar sheet cannot buckle, so sleeves
+        stay sticking out instead of falling.
 
         This stages the scene (the cloth is placed and the grippers close where it is, as :meth:`reset` does for
         every state); from here the two-gripper command :meth:`move_grippers` moves the held garment. A garment
@@ -311,8 +320,15 @@ class GarmentWorld:
         flat = g.vertices
         top_y = float(flat[held, 1].max())
         height = max(0.75, float(flat[:, 1].max() - flat[:, 1].min()) + 0.12)
-        v = np.stack([flat[:, 0], np.zeros(len(flat)), height + (flat[:, 1] - top_y)], 1)
+        # The front faces -y (the front camera); a two-layer garment's back panel hangs behind it.
+        v = np.stack([flat[:, 0], -flat[:, 2], height + (flat[:, 1] - top_y)], 1)
         v[:, 2] = np.maximum(v[:, 2], self._rest_z)  # anything longer than the drop lies on the table
+        if ruffle_m > 0:
+            if rng is None:
+                raise ValueError("hang: ruffle_m > 0 needs an rng")
+            kx, kz = rng.uniform(4.0, 9.0, 2)
+            px, pz = rng.uniform(0, 2 * np.pi, 2)
+            v[:, 1] += ruffle_m * np.sin(kx * v[:, 0] + px) * np.cos(kz * v[:, 2] + pz)
         self.set_vertices(v)
         for i, vid in enumerate(held):
             self.grasp(i, vid)
@@ -330,6 +346,8 @@ class GarmentWorld:
             raise ValueError(f"unknown camera {camera!r}; known: {', '.join(self.cameras)}")
         spec = self.cameras[camera]
         w, h = spec.width_px, spec.height_px
+        if self.appearance.scene == "lab":
+            self._pose_arms()
         if self._renderer is None:
             self._renderer = FrameRenderer(self.model)
         rgb, depth_m, mask_px = self._renderer.render(self.data, camera, w, h, depth, mask)
@@ -357,6 +375,16 @@ class GarmentWorld:
             mask=mask_px,
             meta={"garment": self.garment.kind, "category": self.garment.category, "state": self.state},
         )
+
+    def _pose_arms(self) -> None:
+        """Lab scene: put the drawn arms where they hold the grippers (visual only), then recompute positions."""
+        m, d = self.model, self.data
+        for i, mocap in enumerate(self._mocap):
+            for part, (pos, quat) in zip(ARM_PARTS, arm_part_poses(d.mocap_pos[mocap]), strict=True):
+                body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"arm{i}_{part}")
+                d.mocap_pos[m.body_mocapid[body]] = pos
+                d.mocap_quat[m.body_mocapid[body]] = quat
+        self._forward_positions()
 
     def close(self) -> None:
         """Free the renderers' GL contexts."""
