@@ -48,7 +48,7 @@ def test_sampled_cloths_cover_the_kinds_and_denim_is_blue() -> None:
 def test_scene_textures_and_camera_effects() -> None:
     rng = np.random.default_rng(1)
     wood = wood_texture(rng, size=128).astype(np.float64)
-    assert wood[..., 0].mean() > wood[..., 2].mean() + 30  # warm brown boards
+    assert wood[..., 0].mean() > wood[..., 2].mean() + 5  # brownish boards, never blue or grey
     wall = wall_texture(rng, size=64).astype(np.float64)
     assert wall.std((0, 1)).max() < 15 and wall.mean() > 140  # a plain light wall
     frame = np.full((60, 80, 3), 128, np.uint8)

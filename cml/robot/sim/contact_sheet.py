@@ -1,14 +1,21 @@
-"""Contact sheet: every garment in every initial state, ground-truth landmarks drawn.
+"""Contact sheets: every garment in every initial state with its ground-truth landmarks, and realistic renderings
+beside the real robot images they imitate.
 
 ``python -m cml.robot.sim.contact_sheet docs/sim_contact_sheet.png`` (rows: garments; columns: states; top camera,
 front camera for ``hanging``). Green circle = visible landmark, red = in the picture but occluded; labels are
 :data:`~cml.data.tables.LANDMARK_SHORT`.
+
+``python -m cml.robot.sim.contact_sheet docs/sim_vs_real.png --beside-real data/realistic``: rows of real In-Lab
+images, realistic In-Lab-scene renderings, real CTU images and realistic CTU-scene renderings (the real images are
+read from the shared data folder, ``$CML_SHARED_DATA``; nothing is drawn on any tile).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -49,14 +56,77 @@ def render_sheet(tile_px: tuple[int, int] = (256, 192), spacing_m: float = 0.04,
     return np.concatenate(rows, axis=0)
 
 
+def _tile(path: Path, size: tuple[int, int], label: str) -> np.ndarray:
+    """An image file cropped to the tile's aspect ratio about its centre, resized, labelled in its corner."""
+    import cv2
+
+    from cml.data.io import read_image
+
+    img = np.ascontiguousarray(read_image(path)[..., ::-1])
+    w, h = size
+    ih, iw = img.shape[:2]
+    cw, ch = min(iw, int(round(ih * w / h))), min(ih, int(round(iw * h / w)))
+    x0, y0 = (iw - cw) // 2, (ih - ch) // 2
+    out = cv2.resize(img[y0 : y0 + ch, x0 : x0 + cw], (w, h), interpolation=cv2.INTER_AREA)
+    cv2.rectangle(out, (0, 0), (8 + 7 * len(label), 18), (0, 0, 0), -1)
+    cv2.putText(out, label, (4, 13), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (255, 255, 255), 1, cv2.LINE_AA)
+    return out
+
+
+def render_realism_sheet(
+    synth_root: Path, shared_root: Path, per_row: int = 4, tile_px: tuple[int, int] = (240, 180)
+) -> np.ndarray:
+    """(4 * h, per_row * w, 3) uint8 BGR: real In-Lab, synthetic In-Lab scene, real CTU, synthetic CTU scene.
+
+    Real images: the first ``per_row`` In-Lab images and every CTU colour image (up to ``per_row``) by file name;
+    synthetic: the first ``per_row`` samples of each scene in ``synth_root`` (a ``cml-synth --mode realistic``
+    dataset) by index.
+
+    Raises:
+        FileNotFoundError: when a folder is missing or holds too few images, naming it.
+    """
+    inlab = sorted((shared_root / "inlab-dev" / "images").glob("*.jpg"))[:per_row]
+    ctu = sorted((shared_root / "ctu-samples").glob("cloC*.png"))[:per_row]
+    scenes: dict[str, list[Path]] = {"scene:lab": [], "scene:floor": []}
+    for gt in sorted((synth_root / "gt").glob("*.json")):
+        rec = json.loads(gt.read_text())
+        group = scenes.get(str(rec.get("table_pattern")))
+        if group is not None and len(group) < per_row:
+            group.append(synth_root / "images" / str(rec["image_name"]))
+        if all(len(g) == per_row for g in scenes.values()):
+            break
+    lab, floor = scenes["scene:lab"], scenes["scene:floor"]
+    rows = [("real In-Lab", inlab), ("synthetic lab scene", lab), ("real CTU", ctu), ("synthetic CTU scene", floor)]
+    for name, paths in rows:
+        if not paths:
+            where = shared_root if name.startswith("real") else synth_root
+            raise FileNotFoundError(f"{where}: no images for the row {name!r}")
+    sheet = []
+    for name, paths in rows:
+        tiles = [_tile(p, tile_px, f"{name} {p.stem}") for p in paths]
+        tiles += [np.zeros((tile_px[1], tile_px[0], 3), np.uint8)] * (per_row - len(tiles))
+        sheet.append(np.concatenate(tiles, axis=1))
+    return np.concatenate(sheet, axis=0)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     import cv2
 
+    from cml.paths import shared_data_root
+
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("out", help="PNG path")
-    ap.add_argument("--tile", type=int, nargs=2, default=(256, 192), metavar=("W", "H"))
+    ap.add_argument("--tile", type=int, nargs=2, default=None, metavar=("W", "H"))
+    ap.add_argument("--beside-real", metavar="SYNTH_DIR", default=None,
+                    help="a cml-synth --mode realistic folder: draw its samples beside the real images instead")
     a = ap.parse_args(argv)
-    sheet = render_sheet(tuple(a.tile))
+    if a.beside_real:
+        try:
+            sheet = render_realism_sheet(Path(a.beside_real), shared_data_root(), tile_px=tuple(a.tile or (240, 180)))
+        except FileNotFoundError as e:
+            ap.error(str(e))
+    else:
+        sheet = render_sheet(tuple(a.tile or (256, 192)))
     if not cv2.imwrite(a.out, sheet, [int(cv2.IMWRITE_PNG_COMPRESSION), 9]):
         raise SystemExit(f"could not write {a.out}")
     print(f"wrote {a.out} {sheet.shape[1]}x{sheet.shape[0]}")

@@ -145,9 +145,12 @@ def cloth_texture(cloth: Cloth, size: int = 256) -> np.ndarray:
 
 
 def wood_texture(rng: np.random.Generator, size: int = 512, boards: int = 6) -> np.ndarray:
-    """(size, size, 3) uint8 wooden boards (long along u), a light oak or beech tone with grain and dark joints."""
+    """(size, size, 3) uint8 wooden boards (long along u): oak, grey-washed or beech tones, grain, dark joints."""
     y, x = np.mgrid[0:size, 0:size].astype(np.float32) / size
-    base = np.array([0.78, 0.64, 0.46]) * rng.uniform(0.8, 1.1) + rng.uniform(-0.04, 0.04, 3)
+    oak, washed, beech = np.array([0.78, 0.64, 0.46]), np.array([0.74, 0.69, 0.62]), np.array([0.66, 0.56, 0.44])
+    tones = (oak, washed, beech)
+    base = tones[int(rng.integers(len(tones)))] * rng.uniform(0.8, 1.1) + rng.uniform(-0.04, 0.04, 3)
+    base = base + rng.uniform(0.2, 0.6) * (base.mean() - base)  # real floors and tables look washed out on camera
     edges = np.sort(rng.uniform(0, 1, boards - 1))
     board = np.searchsorted(edges, y).astype(np.float32)
     tone = rng.uniform(0.88, 1.1, boards)[board.astype(int)]

@@ -257,7 +257,7 @@ def arm_part_poses(gripper_xyz: np.ndarray) -> list[tuple[np.ndarray, np.ndarray
     """
     g = np.asarray(gripper_xyz, np.float64)
     side = 1.0 if g[0] >= 0 else -1.0
-    base = np.array([g[0] + side * 0.28, 0.32, 0.0])
+    base = np.array([g[0] + side * 0.4, 0.3, 0.0])
     shoulder = base + np.array([0.0, 0.0, ARM_BASE_HEIGHT_M])
     wrist = g + np.array([0.0, 0.0, 0.16])
     d = wrist - shoulder
