@@ -5,7 +5,7 @@ beside the real robot images they imitate.
 front camera for ``hanging``). Green circle = visible landmark, red = in the picture but occluded; labels are
 :data:`~cml.data.tables.LANDMARK_SHORT`.
 
-``python -m cml.robot.sim.contact_sheet docs/sim_vs_real.png --beside-real data/realistic``: rows of real In-Lab
+``python -m cml.robot.sim.contact_sheet docs/sim_vs_real.jpg --beside-real data/realistic``: rows of real In-Lab
 images, realistic In-Lab-scene renderings, real CTU images and realistic CTU-scene renderings (the real images are
 read from the shared data folder, ``$CML_SHARED_DATA``; nothing is drawn on any tile).
 """
