@@ -112,3 +112,17 @@ def test_realistic_mode_renders_both_robot_scenes_with_exact_landmarks(tmp_path:
                 assert mask[int(round(v)), int(round(u))], (i, u, v)
     assert scenes == {"scene:lab", "scene:floor"}
     assert len(read_inlab(tmp_path / "info.csv", left_right="image")) == 6
+
+
+@pytest.mark.data
+def test_the_realism_contact_sheet_puts_renderings_beside_the_real_images(tmp_path: Path, shared_data: Path) -> None:
+    from cml.robot.sim.contact_sheet import render_realism_sheet
+
+    root = tmp_path / "real"
+    generate(_config(root, count=10, mode="realistic", garments=("tee", "trousers")))
+    sheet = render_realism_sheet(root, shared_data, per_row=2, tile_px=(80, 60))
+    assert sheet.shape == (4 * 60, 2 * 80, 3)
+    for row in range(4):
+        assert sheet[row * 60 : (row + 1) * 60].std() > 5  # every row holds images, none is blank
+    with pytest.raises(FileNotFoundError, match="no images for the row"):
+        render_realism_sheet(root, tmp_path / "nowhere", per_row=2)

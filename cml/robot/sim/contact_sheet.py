@@ -127,7 +127,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             ap.error(str(e))
     else:
         sheet = render_sheet(tuple(a.tile or (256, 192)))
-    if not cv2.imwrite(a.out, sheet, [int(cv2.IMWRITE_PNG_COMPRESSION), 9]):
+    png = a.out.lower().endswith(".png")
+    params = [int(cv2.IMWRITE_PNG_COMPRESSION), 9] if png else [int(cv2.IMWRITE_JPEG_QUALITY), 90]
+    if not cv2.imwrite(a.out, sheet, params):
         raise SystemExit(f"could not write {a.out}")
     print(f"wrote {a.out} {sheet.shape[1]}x{sheet.shape[0]}")
     return 0
