@@ -82,6 +82,30 @@ def _git_commit() -> str:
     return done.stdout.strip() or "unknown"
 
 
+def _init_provenance(cfg: dict[str, Any]) -> dict[str, str] | None:
+    """Where the run's starting weights came from (``init_checkpoint``): path, sha256 and, for a file the repository
+    holds, the last commit that changed it (whose docs/model_card.md says how it was made); ``None`` from scratch.
+    Read before shipping, which may overwrite that very file."""
+    init = cfg.get("init_checkpoint")
+    if not init:
+        return None
+    import hashlib
+
+    path = Path(str(init))
+    sha = hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else "missing"
+    done = subprocess.run(["git", "log", "-1", "--format=%h", "--", str(path)], capture_output=True, text=True,
+                          check=False, cwd=path.parent if path.parent.is_dir() else None)  # fmt: skip
+    return {"path": str(path), "sha256": sha, "commit": done.stdout.strip() or "not in the repository"}
+
+
+def _init_line(init: dict[str, str] | None) -> list[str]:
+    if init is None:
+        return ["- Trained from scratch (no pretrained weights)."]
+    card = f"`git show {init['commit']}:docs/model_card.md` says how that model was made"
+    return [f"- Started from `{init['path']}` (sha256 `{init['sha256'][:16]}...`, last changed in commit "
+            f"`{init['commit']}`; {card})."]  # fmt: skip
+
+
 def model_card(provenance: dict[str, Any], results: dict[str, dict[str, Any]], kfold: dict[str, Any] | None) -> str:
     """The model card in Markdown; every number comes from ``provenance``, ``results`` and ``kfold``."""
     cfg = provenance["config"]
@@ -98,6 +122,7 @@ def model_card(provenance: dict[str, Any], results: dict[str, dict[str, Any]], k
         f"{net['width_mult']}, {net['orientations']} orientations; heatmaps `{net['heatmap_output']}` at stride "
         f"{net['heatmap_stride']}, landmark branch width {net['landmark_width_mult']}, CoordConv "
         f"{'on' if net['landmark_coords'] else 'off'}.",
+        *_init_line(provenance.get("init")),
         f"- Data: `{cfg['data']['root']}`, {provenance['train_samples']} training samples rendered by "
         f"{provenance['generator']}.",
         f"- Augmentation: `{json.dumps(cfg['augment'])}`.",
@@ -161,7 +186,7 @@ def ship(
                      f"(mode {manifest.get('mode', '?')}, seed {manifest.get('seed', '?')})",
         "machine": "a 2-core x86_64 CPU (no GPU)",
         "checkpoint": checkpoint, "best_stage": str(blob.get("stage", best_state.get("stage_index", "?"))),
-        "best_epoch": best_state.get("epoch", "?"),
+        "best_epoch": best_state.get("epoch", "?"), "init": _init_provenance(cfg),
     }  # fmt: skip
     half_precision_checkpoint(best, out, provenance)
     provenance["size_mb"] = out.stat().st_size / 2**20
