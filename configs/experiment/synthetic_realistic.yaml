@@ -29,6 +29,6 @@ train:
   stages: [landmarks, whole]
   stage_epochs: {landmarks: 10, whole: 8}
   early_stopping_patience: 6
-  max_time_s: 3600
+  max_time_s: 2700
   checkpoint_every_steps: 100
   log_every_steps: 20
