@@ -1,0 +1,71 @@
+"""Voice corrections: the fixed vocabulary and what each word does, in the user's frame.
+
+The vocabulary is the paper's: ``yes``, ``no`` (confirm / refuse), and ``up``, ``down``, ``left``, ``right``,
+``forward``, ``backward``, each moving the end effector :data:`STEP_M` (0.03 m) in the **user's** frame: ``up``
+is away from the floor, ``left`` is the user's left, ``forward`` is the way the user faces. The dressing path
+is then re-planned with the accumulated correction (:func:`cml.classic.arm_dressing.planner.plan_dressing`'s
+``correction_m``).
+
+Any other word is refused (:class:`CommandError`); nothing moves on a word outside the vocabulary.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from cml.errors import UserError
+
+__all__ = ["CONFIRM_WORDS", "MOTION_WORDS", "STEP_M", "VOCABULARY", "CommandError", "UserFrame", "correction"]
+
+STEP_M = 0.03
+MOTION_WORDS: tuple[str, ...] = ("up", "down", "left", "right", "forward", "backward")
+CONFIRM_WORDS: tuple[str, ...] = ("yes", "no")
+VOCABULARY: tuple[str, ...] = CONFIRM_WORDS + MOTION_WORDS
+
+
+class CommandError(UserError):
+    """A word that is not a command (or a motion asked of a confirmation word); nothing moves."""
+
+
+@dataclass(frozen=True)
+class UserFrame:
+    """The user's axes in world coordinates: ``forward`` (the way they face), ``left``, ``up``; orthonormal.
+
+    Build it with :meth:`facing` from the direction the user faces.
+    """
+
+    forward: np.ndarray
+    left: np.ndarray
+    up: np.ndarray
+
+    @classmethod
+    def facing(cls, yaw_rad: float) -> UserFrame:
+        """A standing or seated user facing ``(cos yaw, sin yaw, 0)`` in the world, ``up`` = world ``z``."""
+        if not math.isfinite(yaw_rad):
+            raise UserError(f"user yaw must be finite, got {yaw_rad}")
+        f = np.array([math.cos(yaw_rad), math.sin(yaw_rad), 0.0])
+        up = np.array([0.0, 0.0, 1.0])
+        return cls(f, np.cross(up, f), up)
+
+    def axis(self, word: str) -> np.ndarray:
+        """(3,) world unit vector of a motion word."""
+        table = {"up": self.up, "down": -self.up, "left": self.left, "right": -self.left,
+                 "forward": self.forward, "backward": -self.forward}  # fmt: skip
+        return np.asarray(table[word], np.float64)
+
+
+def correction(word: str, frame: UserFrame, step_m: float = STEP_M) -> np.ndarray:
+    """(3,) world offset of one motion word: ``step_m`` along its axis of the user's frame.
+
+    Raises:
+        CommandError: for a word outside :data:`MOTION_WORDS` (``yes``/``no`` move nothing and are refused here
+            too: they are answers, not motions).
+    """
+    w = word.strip().lower() if isinstance(word, str) else word
+    if w not in MOTION_WORDS:
+        kind = "an answer, not a motion" if w in CONFIRM_WORDS else "not in the vocabulary"
+        raise CommandError(f"{word!r} is {kind}; motion words: {', '.join(MOTION_WORDS)}")
+    return step_m * frame.axis(str(w))

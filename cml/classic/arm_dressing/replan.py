@@ -1,0 +1,114 @@
+"""Re-planning after a failure (Chance et al.).
+
+- **The arm moved**: the waypoints are recomputed from the new joint positions (:func:`replan_arm_moved`), keeping
+  the user's corrections; bad new joints are refused like any plan's.
+- **The garment snagged**: the end effector backs off :data:`BACK_OFF_M` (0.05 m) along the path it came, then
+  the rest of the path is tried again shifted by an offset, first :data:`OFFSET_M` (0.05 m) up in ``z``, then
+  the same towards the thumb, then both (:data:`SNAG_OFFSETS`, :func:`snag_offsets`), until an attempt runs
+  without a failure (:func:`replan_after_snag`).
+
+"Towards the thumb": for the right arm held out with the palm down, the thumb lies on the forearm's inner side,
+horizontal and perpendicular to the forearm, towards the user's midline; :func:`thumb_direction` computes it
+from the joints.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+from cml.classic.arm_dressing.planner import (
+    ArmJoints,
+    Plan,
+    PlanError,
+    PlannerConfig,
+    orientations,
+    plan_dressing,
+)
+
+__all__ = [
+    "BACK_OFF_M",
+    "OFFSET_M",
+    "SNAG_OFFSETS",
+    "replan_after_snag",
+    "replan_arm_moved",
+    "snag_offsets",
+    "thumb_direction",
+]
+
+BACK_OFF_M = 0.05
+OFFSET_M = 0.05
+#: The order offsets are tried in after a snag.
+SNAG_OFFSETS: tuple[str, ...] = ("up", "thumb", "up+thumb")
+
+
+def replan_arm_moved(
+    joints: ArmJoints | Mapping[str, object] | None, config: PlannerConfig | None = None,
+    correction_m: np.ndarray | None = None,
+) -> Plan:  # fmt: skip
+    """A fresh plan from the arm's new joint positions, with the corrections the user already gave.
+
+    Raises:
+        PlanError: as :func:`plan_dressing` does.
+    """
+    return plan_dressing(joints, config, correction_m)
+
+
+def thumb_direction(joints: ArmJoints, midline_m: np.ndarray) -> np.ndarray:
+    """(3,) unit vector towards the thumb of the right hand: horizontal, perpendicular to the forearm, on the side
+    of the user's midline point ``midline_m`` (e.g. the chest centre)."""
+    fore = joints.elbow - joints.wrist
+    side = np.cross(fore, [0.0, 0.0, 1.0])
+    if np.linalg.norm(side) < 1e-9:  # vertical forearm: towards the midline, horizontally
+        side = np.asarray(midline_m, np.float64) - joints.wrist
+        side[2] = 0.0
+    side /= max(float(np.linalg.norm(side)), 1e-12)
+    return side if float(side @ (np.asarray(midline_m) - joints.wrist)) >= 0 else -side
+
+
+def snag_offsets(thumb: np.ndarray, step_m: float = OFFSET_M) -> dict[str, np.ndarray]:
+    """The offsets tried after a snag, in :data:`SNAG_OFFSETS` order: ``up`` (+z), ``thumb``, ``up+thumb``."""
+    up = np.array([0.0, 0.0, step_m])
+    t = step_m * np.asarray(thumb, np.float64) / max(float(np.linalg.norm(thumb)), 1e-12)
+    return {"up": up, "thumb": t, "up+thumb": up + t}
+
+
+def replan_after_snag(
+    plan: Plan, current_m: np.ndarray, s_fail_m: float, offset_m: np.ndarray, config: PlannerConfig | None = None,
+    back_off_m: float = BACK_OFF_M,
+) -> Plan:  # fmt: skip
+    """The path after a snag at arc length ``s_fail_m``: from ``current_m`` back ``back_off_m`` along the plan, across
+    to the same point plus ``offset_m``, then the rest of the plan shifted by ``offset_m``.
+
+    The new plan's ``segment`` is -1 on the back-off and the sidestep and the original segment after that; its
+    ``offset_m`` is the original's plus ``offset_m``.
+
+    Raises:
+        PlanError: for a non-finite current position or offset, or a point out of the robot's reach.
+    """
+    cfg = config or PlannerConfig()
+    cur = np.asarray(current_m, np.float64)
+    off = np.asarray(offset_m, np.float64)
+    if cur.shape != (3,) or off.shape != (3,) or not (np.all(np.isfinite(cur)) and np.all(np.isfinite(off))):
+        raise PlanError(f"re-planning needs a finite current position and offset, got {cur} and {off}")
+    s_back = max(0.0, float(s_fail_m) - back_off_m)
+    back = plan.point_at(s_back)
+    rest = plan.waypoints_m[plan.arc_m > s_back + 1e-9] + off
+    rest_seg = plan.segment[plan.arc_m > s_back + 1e-9]
+    head = [cur, back, back + off]
+    pts: list[np.ndarray] = [cur]
+    seg: list[int] = [-1]
+    for a, b in zip(head[:-1], head[1:], strict=True):
+        n = max(1, int(np.ceil(float(np.linalg.norm(b - a)) / cfg.spacing_m)))
+        for j in range(1, n + 1):
+            pts.append(a + (b - a) * (j / n))
+            seg.append(-1)
+    pts.extend(rest)
+    seg.extend(int(s) for s in rest_seg)
+    p = np.asarray(pts)
+    keep = np.concatenate([[True], np.linalg.norm(np.diff(p, axis=0), axis=1) > 1e-9])  # drop repeated points
+    p, segment = p[keep], np.asarray(seg, np.int64)[keep]
+    cfg.reach.check(p)
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+    return Plan(p, orientations(p), arc, segment, plan.key_points, plan.offset_m + off, plan.joints)

@@ -1,0 +1,66 @@
+"""Re-planning: the arm moved (new waypoints from new joints) and the garment snagged (back off, then offsets)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cml.classic.arm_dressing.planner import PlanError, plan_dressing
+from cml.classic.arm_dressing.replan import (
+    SNAG_OFFSETS,
+    replan_after_snag,
+    replan_arm_moved,
+    snag_offsets,
+    thumb_direction,
+)
+from tests.test_arm_dressing_planner import reachable_joints
+
+
+def test_arm_moved_recomputes_from_the_new_joints_and_keeps_corrections() -> None:
+    old = reachable_joints()
+    new = {k: v + np.array([0.0, 0.0, 0.05]) for k, v in old.items()}
+    corr = np.array([0.03, 0.0, 0.0])
+    a, b = plan_dressing(old, correction_m=corr), replan_arm_moved(new, correction_m=corr)
+    np.testing.assert_allclose(b.waypoints_m - a.waypoints_m, np.tile([0, 0, 0.05], (len(a.arc_m), 1)), atol=1e-12)
+    with pytest.raises(PlanError, match="non-finite"):
+        replan_arm_moved({**new, "wrist": np.array([np.nan] * 3)})
+
+
+def test_snag_backs_off_along_the_path_then_shifts_the_rest() -> None:
+    plan = plan_dressing(reachable_joints())
+    s_fail = 0.4
+    here = plan.point_at(s_fail)
+    offset = snag_offsets(np.array([1.0, 0.0, 0.0]))["up"]
+    new = replan_after_snag(plan, here, s_fail, offset)
+    np.testing.assert_allclose(new.waypoints_m[0], here)
+    back = plan.point_at(s_fail - 0.05)
+    i_back = int(np.argmin(np.linalg.norm(new.waypoints_m - back, axis=1)))
+    assert np.linalg.norm(new.waypoints_m[i_back] - back) < 1e-9
+    # Backing off retraces the path: every point before the back-off point lies on the old path.
+    for p in new.waypoints_m[: i_back + 1]:
+        assert min(np.linalg.norm(plan.waypoints_m - p, axis=1).min(), 0.03) < 0.011
+    np.testing.assert_allclose(new.waypoints_m[-1], plan.waypoints_m[-1] + offset)
+    assert new.segment[0] == -1 and new.segment[-1] == 3
+    np.testing.assert_allclose(new.offset_m, plan.offset_m + offset)
+
+
+def test_offsets_are_tried_up_first_then_towards_the_thumb() -> None:
+    thumb = np.array([0.0, 1.0, 0.0])
+    offs = snag_offsets(thumb)
+    assert tuple(offs) == SNAG_OFFSETS
+    np.testing.assert_allclose(offs["up"], [0, 0, 0.05])
+    np.testing.assert_allclose(offs["thumb"], [0, 0.05, 0])
+
+
+def test_thumb_is_horizontal_across_the_forearm_towards_the_midline() -> None:
+    plan = plan_dressing(reachable_joints())
+    t = thumb_direction(plan.joints, midline_m=np.array([0.0, 0.0, 1.0]))
+    fore = plan.joints.elbow - plan.joints.wrist
+    assert abs(t[2]) < 1e-12 and abs(t @ fore) < 1e-12 and np.linalg.norm(t) == pytest.approx(1.0)
+    assert t @ (np.array([0.0, 0.0, 1.0]) - plan.joints.wrist) > 0
+
+
+def test_bad_current_position_is_refused() -> None:
+    plan = plan_dressing(reachable_joints())
+    with pytest.raises(PlanError, match="finite"):
+        replan_after_snag(plan, np.array([np.nan, 0, 0]), 0.3, np.zeros(3))
