@@ -35,7 +35,7 @@ def test_the_shipped_train_and_eval_configs_pass(tmp_path: Path) -> None:
         ("train.max_time_s=-1", "train.max_time_s must be a number > 0 or null, got -1"),
         ("train.keep_epochs=-2", "train.keep_epochs must be a whole number >= 0 or null, got -2"),
         ("train.grad_clip_norm=nan", "train.grad_clip_norm must be a number > 0 or null, got nan"),
-        ("train.stages=[landmark]", "train.stages must be a non-empty list of ['landmarks', 'whole']"),
+        ("train.stages=[landmark]", "train.stages must be a non-empty list of ['landmarks', 'whole', 'all']"),
         ("train.stage_epochs={landmark: 2}", "train.stage_epochs: unknown stage 'landmark'"),
         ("train.stage_epochs={whole: x}", "train.stage_epochs.whole must be a whole number >= 0, got 'x'"),
         ("data.on_error=ignore", "data.on_error must be one of 'skip', 'raise', got 'ignore'"),

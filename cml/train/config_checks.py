@@ -19,7 +19,7 @@ from cml.errors import MissingPathError, UserError
 __all__ = ["STAGES", "check_eval_config", "check_train_config"]
 
 #: The training stages, in the paper's order.
-STAGES = ("landmarks", "whole")
+STAGES = ("landmarks", "whole", "all")
 ON_ERROR = ("skip", "raise")
 
 

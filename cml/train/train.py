@@ -1,8 +1,9 @@
 """``train(cfg)``: the typed training function behind ``cml-train``, and the loop it runs.
 
-Stages follow the paper: ``landmarks`` (backbone + landmark branch) then ``whole`` (landmark branch frozen); each
+Stages follow the paper: ``landmarks`` (backbone + landmark branch) then ``whole`` (landmark branch frozen); ``all``
+trains everything on the whole loss at once (landmarks keep their supervision while the category head learns). Each
 stage gets a fresh optimizer and scheduler, up to ``train.max_epochs`` epochs and early stopping on the validation
-metric (NE for ``landmarks``, 1 − top-1 for ``whole`` when the data has categories, else NE).
+metric (NE for ``landmarks`` and ``all``, 1 − top-1 for ``whole`` when the data has categories, else NE).
 
 :func:`train_one_epoch` (optimizer steps over a loader) and :func:`validate` (predictions over a dataset) take
 explicit objects, so a test can drive them with a tiny model; :func:`train` wires them to the config, the

@@ -1,7 +1,9 @@
 # @package _global_
 # The shipped CPU model, second generation: the shipped synthetic model fine-tuned on the realistic renderings
 # (cml-synth --mode realistic: sewn two-layer garments of procedural cloth hanging from two drawn robot arms in a lab,
-# or spread, wrinkled and folded on wooden boards seen from above), both stages, so the category head trains too.
+# or spread, wrinkled and folded on wooden boards seen from above), everything at once (stage `all`), so the category
+# head trains while the landmarks keep their supervision (the paper's `whole` stage moved the backbone under the
+# frozen landmark branch and cost landmark accuracy in the first long run).
 # Render the data first (the measured time is in docs/sim.md):
 #   cml-synth data/realistic --mode realistic --count 2500 --seed 303 --size 400 300
 # Resumable: run it again with resume=auto and the same out_dir.
@@ -26,8 +28,8 @@ optim:
 train:
   batch_size: 16
   num_workers: 1
-  stages: [landmarks, whole]
-  stage_epochs: {landmarks: 10, whole: 8}
+  stages: [all]
+  stage_epochs: {all: 20}
   early_stopping_patience: 6
   max_time_s: 2700
   checkpoint_every_steps: 100
