@@ -1,0 +1,84 @@
+"""Speech is real: espeak-ng speaks every vocabulary word, pocketsphinx recognizes it; noise and unknown words are
+refused and never move the arm."""
+
+from __future__ import annotations
+
+import math
+import shutil
+
+import numpy as np
+import pytest
+
+from cml.classic.arm_dressing.hri import VOCABULARY, UserFrame, correction
+from cml.classic.arm_dressing.planner import plan_dressing
+from tests.test_arm_dressing_planner import reachable_joints
+
+pytest.importorskip("pocketsphinx", reason="pocketsphinx is not installed (make setup installs it)")
+if shutil.which("espeak-ng") is None:
+    pytest.skip("espeak-ng is not installed (make setup installs the Debian package)", allow_module_level=True)
+
+from cml.classic.arm_dressing.speech import Recognizer, Refusal, Voice, microphone  # noqa: E402
+
+RATES_WPM = (140, 190)
+SNR_DB = 40.0
+
+
+@pytest.fixture(scope="module")
+def recognizer() -> Recognizer:
+    return Recognizer()
+
+
+@pytest.fixture(scope="module")
+def voice() -> Voice:
+    return Voice()
+
+
+def heard(recognizer: Recognizer, pcm: np.ndarray) -> str | None:
+    try:
+        return recognizer.recognize(pcm).word
+    except Refusal:
+        return None
+
+
+def test_every_word_at_two_speaking_rates_is_recognized(recognizer: Recognizer, voice: Voice) -> None:
+    rng = np.random.default_rng(0)
+    trials = [(w, r, heard(recognizer, microphone(voice.synthesize(w, r), SNR_DB, rng)))
+              for w in VOCABULARY for r in RATES_WPM for _ in range(3)]  # fmt: skip
+    right = sum(w == h for w, _, h in trials)
+    wrong_motion = [(w, r, h) for w, r, h in trials if h is not None and h != w]
+    assert right / len(trials) >= 0.95, [t for t in trials if t[0] != t[2]]
+    # A misheard word may be refused, but must not become a different motion word.
+    assert not [t for t in wrong_motion if t[2] not in ("yes", "no")], wrong_motion
+
+
+@pytest.mark.parametrize("rate", RATES_WPM)
+def test_an_unknown_word_is_refused(recognizer: Recognizer, voice: Voice, rate: int) -> None:
+    pcm = microphone(voice.synthesize("banana", rate), SNR_DB, np.random.default_rng(rate))
+    with pytest.raises(Refusal):
+        recognizer.recognize(pcm)
+
+
+def test_noise_and_silence_are_refused(recognizer: Recognizer) -> None:
+    rng = np.random.default_rng(3)
+    for pcm in (rng.normal(0, 3000, 24000), rng.normal(0, 300, 24000), np.zeros(24000)):
+        with pytest.raises(Refusal):
+            recognizer.recognize(np.clip(pcm, -32768, 32767).astype(np.int16))
+
+
+def test_a_spoken_up_moves_the_plan_three_centimetres_up(recognizer: Recognizer, voice: Voice) -> None:
+    word = recognizer.recognize(microphone(voice.synthesize("up", 160), SNR_DB, np.random.default_rng(9))).word
+    assert word == "up"
+    user = UserFrame.facing(-math.pi / 2)
+    base = plan_dressing(reachable_joints())
+    moved = plan_dressing(reachable_joints(), correction_m=correction(word, user))
+    np.testing.assert_allclose(moved.waypoints_m - base.waypoints_m, np.tile([0, 0, 0.03], (len(base.arc_m), 1)))
+
+
+def test_the_voice_writes_a_16_khz_wav(voice: Voice, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    import wave
+
+    path = tmp_path / "start.wav"
+    pcm = voice.synthesize("Starting to dress your arm", wav_path=path)
+    with wave.open(str(path)) as w:
+        assert w.getframerate() == 16000 and w.getnframes() == len(pcm)
+    assert len(pcm) > 16000 and np.abs(pcm).max() > 1000
