@@ -262,7 +262,7 @@ def mannequin_mjcf(spec: MannequinSpec, pose: MannequinPose, name: str = "manneq
                       for k, v in j.items())
     chair_xml = ""
     if chair:
-        depth = 0.9 * spec.thigh_length_m
+        depth = 0.55 * spec.thigh_length_m  # a stool: the front of the thighs is free for the trousers' waistband
         seat = (0.5 * spec.hip_width_m + r_thigh + 0.05, 0.5 * depth, 0.02)
         chair_xml = (
             f'<geom name="{name}_chair_seat" type="box" pos="0 {-0.5 * depth + 0.12:.6g} '
