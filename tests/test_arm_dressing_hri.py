@@ -17,7 +17,10 @@ def test_up_moves_the_target_three_centimetres_up_whatever_way_the_user_faces() 
         np.testing.assert_allclose(correction("up", UserFrame.facing(yaw)), [0, 0, STEP_M], atol=1e-12)
     base = plan_dressing(reachable_joints())
     moved = plan_dressing(reachable_joints(), correction_m=correction("up", UserFrame.facing(-math.pi / 2)))
-    np.testing.assert_allclose(moved.waypoints_m - base.waypoints_m, np.tile([0, 0, 0.03], (len(base.arc_m), 1)))
+    # The end effector's target (the start) goes 0.03 m up, the hand part of the path with it.
+    np.testing.assert_allclose(moved.waypoints_m[0] - base.waypoints_m[0], [0, 0, 0.03], atol=1e-12)
+    for name in ("hand", "wrist"):
+        assert np.linalg.norm(moved.axis_m - (base.key_points[name] + [0, 0, 0.03]), axis=1).min() < 1e-12
 
 
 def test_left_and_forward_are_the_users_not_the_robots() -> None:

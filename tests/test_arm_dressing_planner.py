@@ -78,38 +78,55 @@ def reachable_joints() -> dict[str, np.ndarray]:
             "wrist": np.array([-0.36, -0.46, 1.05])}  # fmt: skip
 
 
-def test_waypoints_run_from_start_to_shoulder_through_every_key_point() -> None:
-    cfg = PlannerConfig(rim_offset_m=0.08, spacing_m=0.02)
+def test_the_opening_runs_from_start_to_shoulder_through_every_key_point() -> None:
+    cfg = PlannerConfig(spacing_m=0.02)
     p = plan_dressing(reachable_joints(), cfg)
-    lift = np.array([0, 0, 0.08])
     for name in ("start", "hand", "wrist", "elbow", "shoulder"):
-        d = np.linalg.norm(p.waypoints_m - (p.key_points[name] + lift), axis=1)
-        assert d.min() < 1e-9, name
-    np.testing.assert_allclose(p.waypoints_m[0], p.key_points["start"] + lift)
-    np.testing.assert_allclose(p.waypoints_m[-1], p.key_points["shoulder"] + lift)
-    steps = np.linalg.norm(np.diff(p.waypoints_m, axis=0), axis=1)
+        assert np.linalg.norm(p.axis_m - p.key_points[name], axis=1).min() < 1e-9, name
+    np.testing.assert_allclose(p.axis_m[0], p.key_points["start"])
+    np.testing.assert_allclose(p.axis_m[-1], p.key_points["shoulder"])
+    steps = np.linalg.norm(np.diff(p.axis_m, axis=0), axis=1)
     assert steps.max() <= 0.02 + 1e-9 and np.all(np.diff(p.arc_m) > 0)
     assert list(np.unique(p.segment)) == [0, 1, 2, 3] and np.all(np.diff(p.segment) >= 0)
 
 
+def rotation(q: np.ndarray) -> np.ndarray:
+    r = np.zeros(9)
+    mujoco.mju_quat2Mat(r, q)
+    return r.reshape(3, 3)
+
+
 def test_orientations_are_unit_quaternions_perpendicular_to_the_path() -> None:
-    p = plan_dressing(reachable_joints())
-    tangents = np.diff(p.waypoints_m, axis=0)
-    for q, t in zip(p.quaternions[:-1], tangents, strict=True):
+    cfg = PlannerConfig(blend_m=0.05)
+    p = plan_dressing(reachable_joints(), cfg)
+    corners = np.array([np.linalg.norm(p.axis_m - p.key_points[k], axis=1).argmin() for k in ("wrist", "elbow")])
+    for i, q in enumerate(p.quaternions[:-1]):
         assert np.linalg.norm(q) == pytest.approx(1.0)
-        r = np.zeros(9)
-        mujoco.mju_quat2Mat(r, q)
-        r = r.reshape(3, 3)
-        t = t / np.linalg.norm(t)
-        np.testing.assert_allclose(r[:, 0], t, atol=1e-9)  # x along the path
-        assert abs(r[:, 2] @ t) < 1e-9  # the approach axis is perpendicular to it
-        assert r[2, 2] < 0  # and points down, onto the rim the gripper holds
+        r = rotation(q)
+        np.testing.assert_allclose(r[:, 0], p.tangents[i], atol=1e-9)  # x along the path
+        assert r[2, 2] < 0  # the approach axis points down, onto the rim the gripper holds
+        if np.abs(p.arc_m[corners] - p.arc_m[i]).min() > cfg.blend_m + 0.02:  # away from corners: the segment's
+            seg = p.axis_m[i + 1] - p.axis_m[i]
+            np.testing.assert_allclose(r[:, 0], seg / np.linalg.norm(seg), atol=1e-9)
+            assert abs(r[:, 2] @ seg) < 1e-9  # the approach axis is perpendicular to the path
 
 
-def test_correction_shifts_every_waypoint() -> None:
+def test_the_gripper_rides_on_top_of_the_opening() -> None:
+    cfg = PlannerConfig(rim_offset_m=0.075)
+    p = plan_dressing(reachable_joints(), cfg)
+    for g, c, q in zip(p.waypoints_m, p.axis_m, p.quaternions, strict=True):
+        np.testing.assert_allclose(g - c, -0.075 * rotation(q)[:, 2], atol=1e-12)
+        assert (g - c)[2] > 0
+
+
+def test_correction_moves_the_hand_part_and_rejoins_the_measured_elbow_and_shoulder() -> None:
     a = plan_dressing(reachable_joints())
     b = plan_dressing(reachable_joints(), correction_m=np.array([0.0, 0.0, 0.03]))
-    np.testing.assert_allclose(b.waypoints_m - a.waypoints_m, np.tile([0, 0, 0.03], (len(a.waypoints_m), 1)))
+    np.testing.assert_allclose(b.waypoints_m[0] - a.waypoints_m[0], [0, 0, 0.03], atol=1e-12)
+    for name in ("start", "hand", "wrist"):
+        assert np.linalg.norm(b.axis_m - (a.key_points[name] + [0, 0, 0.03]), axis=1).min() < 1e-12
+    for name in ("elbow", "shoulder"):
+        assert np.linalg.norm(b.axis_m - a.key_points[name], axis=1).min() < 1e-12
 
 
 @pytest.mark.parametrize(

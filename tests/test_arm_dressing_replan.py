@@ -22,6 +22,7 @@ def test_arm_moved_recomputes_from_the_new_joints_and_keeps_corrections() -> Non
     corr = np.array([0.03, 0.0, 0.0])
     a, b = plan_dressing(old, correction_m=corr), replan_arm_moved(new, correction_m=corr)
     np.testing.assert_allclose(b.waypoints_m - a.waypoints_m, np.tile([0, 0, 0.05], (len(a.arc_m), 1)), atol=1e-12)
+    np.testing.assert_allclose(b.offset_m, corr)
     with pytest.raises(PlanError, match="non-finite"):
         replan_arm_moved({**new, "wrist": np.array([np.nan] * 3)})
 
@@ -29,16 +30,19 @@ def test_arm_moved_recomputes_from_the_new_joints_and_keeps_corrections() -> Non
 def test_snag_backs_off_along_the_path_then_shifts_the_rest() -> None:
     plan = plan_dressing(reachable_joints())
     s_fail = 0.4
-    here = plan.point_at(s_fail)
     offset = snag_offsets(np.array([1.0, 0.0, 0.0]))["up"]
-    new = replan_after_snag(plan, here, s_fail, offset)
-    np.testing.assert_allclose(new.waypoints_m[0], here)
-    back = plan.point_at(s_fail - 0.05)
-    i_back = int(np.argmin(np.linalg.norm(new.waypoints_m - back, axis=1)))
-    assert np.linalg.norm(new.waypoints_m[i_back] - back) < 1e-9
-    # Backing off retraces the path: every point before the back-off point lies on the old path.
-    for p in new.waypoints_m[: i_back + 1]:
-        assert min(np.linalg.norm(plan.waypoints_m - p, axis=1).min(), 0.03) < 0.011
+    new = replan_after_snag(plan, s_fail, offset)
+    # No jump where it stopped (up to the interpolation between two waypoints).
+    np.testing.assert_allclose(new.waypoints_m[0], plan.point_at(s_fail), atol=1e-3)
+    back = plan.axis_at(s_fail - 0.05)
+    i_back = int(np.argmin(np.linalg.norm(new.axis_m - back, axis=1)))
+    assert np.linalg.norm(new.axis_m[i_back] - back) < 1e-9
+    # Backing off retraces the old path with the old orientation; then the opening steps across by the offset.
+    for p, q in zip(new.axis_m[: i_back + 1], new.quaternions[: i_back + 1], strict=True):
+        j = int(np.argmin(np.linalg.norm(plan.axis_m - p, axis=1)))
+        assert np.linalg.norm(plan.axis_m[j] - p) < 0.011
+        assert abs(float(q @ plan.quaternions[j])) > 0.99
+    np.testing.assert_allclose(new.axis_m[-1], plan.axis_m[-1] + offset)
     np.testing.assert_allclose(new.waypoints_m[-1], plan.waypoints_m[-1] + offset)
     assert new.segment[0] == -1 and new.segment[-1] == 3
     np.testing.assert_allclose(new.offset_m, plan.offset_m + offset)
@@ -60,7 +64,7 @@ def test_thumb_is_horizontal_across_the_forearm_towards_the_midline() -> None:
     assert t @ (np.array([0.0, 0.0, 1.0]) - plan.joints.wrist) > 0
 
 
-def test_bad_current_position_is_refused() -> None:
+def test_bad_offset_is_refused() -> None:
     plan = plan_dressing(reachable_joints())
     with pytest.raises(PlanError, match="finite"):
-        replan_after_snag(plan, np.array([np.nan, 0, 0]), 0.3, np.zeros(3))
+        replan_after_snag(plan, 0.3, np.array([np.nan, 0, 0]))

@@ -71,7 +71,10 @@ def test_a_spoken_up_moves_the_plan_three_centimetres_up(recognizer: Recognizer,
     user = UserFrame.facing(-math.pi / 2)
     base = plan_dressing(reachable_joints())
     moved = plan_dressing(reachable_joints(), correction_m=correction(word, user))
-    np.testing.assert_allclose(moved.waypoints_m - base.waypoints_m, np.tile([0, 0, 0.03], (len(base.arc_m), 1)))
+    # The end effector's target (the start) goes 0.03 m up, the hand part of the path with it.
+    np.testing.assert_allclose(moved.waypoints_m[0] - base.waypoints_m[0], [0, 0, 0.03], atol=1e-12)
+    for name in ("hand", "wrist"):
+        assert np.linalg.norm(moved.axis_m - (base.key_points[name] + [0, 0, 0.03]), axis=1).min() < 1e-12
 
 
 def test_the_voice_writes_a_16_khz_wav(voice: Voice, tmp_path) -> None:  # type: ignore[no-untyped-def]

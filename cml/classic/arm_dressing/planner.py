@@ -13,14 +13,18 @@ The paper's geometry (their eqs. 6-15), world frame in metres with ``z`` up:
   less than half the sleeve opening, so the opening surrounds the fingertips before the arm enters it;
 - waypoints run ``P0 -> H -> W -> E -> S``, sampled every ``spacing_m``; the end effector's orientation at each
   waypoint is perpendicular to the path (its x axis along the path, its z axis the world's down direction with
-  the along-path part removed), as a quaternion ``(w, x, y, z)`` (MuJoCo's order).
+  the along-path part removed), as a quaternion ``(w, x, y, z)`` (MuJoCo's order). Around a corner the path
+  direction is averaged over ``blend_m`` either side, so the orientation turns smoothly.
 
 A vertical forearm has no x-y projection: ``beta`` and ``alpha`` are then undefined and taken as 90 deg (their
 cosines 0), which keeps eqs. 10-15 exact.
 
-The gripper holds the top of the sleeve's rim, so the whole path is raised by ``rim_offset_m`` (the sleeve's
-radius for a round opening) to put the opening's centre on the arm's axis; corrections from the user and
-re-planning offsets add to it.
+The key points are where the sleeve opening's *centre* goes (:attr:`Plan.axis_m`). The gripper holds the top of
+the rim, so each gripper waypoint lies ``rim_offset_m`` (the opening's radius) above that centre along the
+gripper's own ``-z`` (up, perpendicular to the path); a gripper following the waypoints with their orientations
+carries the opening's centre along the arm's axis. Corrections from the user and re-planning offsets move the
+centre path: a correction moves the start, hand and wrist points (the user corrects where the sleeve is around the
+hand) and the path re-joins the measured elbow and shoulder; a re-planning offset shifts the whole rest of the path.
 
 Bad input is refused before any waypoint exists (:class:`PlanError`): a missing joint, a NaN or infinite
 coordinate, segment lengths no human arm has, a pose the robot cannot reach.
@@ -170,6 +174,20 @@ def quaternion_from_matrix(r: np.ndarray) -> np.ndarray:
     return q if q[0] >= 0 else -q
 
 
+def slerp(q0: np.ndarray, q1: np.ndarray, u: float) -> np.ndarray:
+    """Spherical interpolation of unit quaternions ``(w, x, y, z)`` at ``u`` in [0, 1] (shortest way round)."""
+    a, b = np.asarray(q0, np.float64), np.asarray(q1, np.float64)
+    dot = float(a @ b)
+    if dot < 0:
+        b, dot = -b, -dot
+    if dot > 0.9995:
+        q = a + u * (b - a)
+    else:
+        w = math.acos(dot)
+        q = (math.sin((1 - u) * w) * a + math.sin(u * w) * b) / math.sin(w)
+    return q / np.linalg.norm(q)
+
+
 def _frame(tangent: np.ndarray) -> np.ndarray:
     """(3, 3) gripper axes as columns: x along ``tangent``, z towards world down with the along-path part removed."""
     x = tangent / np.linalg.norm(tangent)
@@ -217,6 +235,7 @@ class PlannerConfig:
         sleeve_opening_m: the opening's diameter.
         rim_offset_m: the gripper above the opening's centre (it holds the rim's top).
         spacing_m: distance between successive waypoints.
+        blend_m: the orientation turns over this arc length either side of a corner.
         forearm_range_m: forearm lengths accepted as a human arm's.
         upper_arm_range_m: upper-arm lengths accepted.
         reach: where the robot can go.
@@ -224,9 +243,10 @@ class PlannerConfig:
 
     fingers_wrist_m: float = FINGERS_WRIST_M
     l_ref_m: float = 0.05
-    sleeve_opening_m: float = 0.16
-    rim_offset_m: float = 0.08
+    sleeve_opening_m: float = 0.15
+    rim_offset_m: float = 0.075
     spacing_m: float = 0.02
+    blend_m: float = 0.05
     forearm_range_m: tuple[float, float] = (0.15, 0.45)
     upper_arm_range_m: tuple[float, float] = (0.18, 0.50)
     reach: Reach = field(default_factory=Reach)
@@ -253,8 +273,12 @@ class Plan:
             for a fresh plan; re-planned paths number their own pieces).
         key_points: the named points of the plan (``start``, ``hand``, ``wrist``, ``elbow``, ``shoulder``) on the
             arm's axis, before the rim offset and corrections.
-        offset_m: (3,) what was added to every key point (rim offset plus corrections).
+        offset_m: (3,) the user's corrections (added to the start, hand and wrist) plus the re-planning offsets
+            (added to the whole rest of the path).
         joints: the joint positions the plan was made from.
+        axis_m: (N, 3) where the opening's centre goes at each waypoint (the gripper is ``rim_offset_m`` above it,
+            perpendicular to the path).
+        tangents: (N, 3) the unit path direction each orientation was made from.
     """
 
     waypoints_m: np.ndarray
@@ -264,6 +288,8 @@ class Plan:
     key_points: dict[str, np.ndarray]
     offset_m: np.ndarray
     joints: ArmJoints
+    axis_m: np.ndarray
+    tangents: np.ndarray
 
     @property
     def length_m(self) -> float:
@@ -273,6 +299,20 @@ class Plan:
         """(3,) the path's point at arc length ``s_m`` (clamped to the path)."""
         s = float(np.clip(s_m, 0.0, self.length_m))
         return np.array([np.interp(s, self.arc_m, self.waypoints_m[:, k]) for k in range(3)])
+
+    def quaternion_at(self, s_m: float) -> np.ndarray:
+        """(4,) the orientation at arc length ``s_m``: spherical interpolation between the neighbouring waypoints."""
+        s = float(np.clip(s_m, 0.0, self.length_m))
+        i = min(int(np.searchsorted(self.arc_m, s, side="right")) - 1, len(self.arc_m) - 2)
+        if i < 0:
+            return np.array(self.quaternions[0])
+        span = float(self.arc_m[i + 1] - self.arc_m[i])
+        return slerp(self.quaternions[i], self.quaternions[i + 1], (s - float(self.arc_m[i])) / max(span, 1e-12))
+
+    def axis_at(self, s_m: float) -> np.ndarray:
+        """(3,) the opening centre's point at the gripper's arc length ``s_m``."""
+        s = float(np.clip(s_m, 0.0, self.length_m))
+        return np.array([np.interp(s, self.arc_m, self.axis_m[:, k]) for k in range(3)])
 
     def index_at(self, s_m: float) -> int:
         """The waypoint at or after arc length ``s_m``."""
@@ -293,28 +333,54 @@ def sample_polyline(corners: np.ndarray, spacing_m: float) -> tuple[np.ndarray, 
     return p, arc, np.asarray(seg, np.int64)
 
 
-def orientations(points: np.ndarray) -> np.ndarray:
-    """(N, 4) quaternions perpendicular to the polyline ``points (N, 3)`` (each along its outgoing segment; the last
-    along its incoming one)."""
-    d = np.diff(points, axis=0)
-    tangents = np.concatenate([d, d[-1:]], axis=0)
-    out = np.empty((len(points), 4))
-    last = np.array([1.0, 0.0, 0.0, 0.0])
-    for i, t in enumerate(tangents):
-        if np.linalg.norm(t) > 1e-9:
-            last = quaternion_from_matrix(_frame(t))
-        out[i] = last
+def smoothed_tangents(points: np.ndarray, arc_m: np.ndarray, blend_m: float) -> np.ndarray:
+    """(N, 3) unit path directions of the polyline ``points (N, 3)``: the mean direction of the segments within
+    ``blend_m`` (arc length) of each point, so the orientation turns over ``2 blend_m`` around a corner instead of
+    jumping at it (``blend_m = 0``: each point's outgoing segment, the last its incoming one)."""
+    seg = np.diff(points, axis=0)
+    unit = seg / np.maximum(np.linalg.norm(seg, axis=1, keepdims=True), 1e-12)
+    mid = 0.5 * (arc_m[1:] + arc_m[:-1])
+    out = np.empty_like(points)
+    for i, s in enumerate(arc_m):
+        near = np.abs(mid - s) <= blend_m
+        t = unit[near].sum(axis=0) if blend_m > 0 and near.any() else unit[min(i, len(unit) - 1)]
+        out[i] = t / max(float(np.linalg.norm(t)), 1e-12)
     return out
 
 
-def path_from_corners(
-    corners: np.ndarray, config: PlannerConfig, joints: ArmJoints, key_points: dict[str, np.ndarray],
-    offset_m: np.ndarray,
+def orientations(tangents: np.ndarray) -> np.ndarray:
+    """(N, 4) quaternions ``(w, x, y, z)`` of the gripper frames of unit path directions ``tangents (N, 3)``."""
+    return np.stack([quaternion_from_matrix(_frame(t)) for t in tangents])
+
+
+def path_from_axis(
+    axis_points: np.ndarray, segment: np.ndarray, config: PlannerConfig, joints: ArmJoints,
+    key_points: dict[str, np.ndarray], offset_m: np.ndarray, tangents: np.ndarray | None = None,
 ) -> Plan:  # fmt: skip
-    """A :class:`Plan` through ``corners (K, 3)`` (already offset), checked against the robot's reach."""
-    pts, arc, seg = sample_polyline(np.asarray(corners, np.float64), config.spacing_m)
-    config.reach.check(pts)
-    return Plan(pts, orientations(pts), arc, seg, key_points, np.asarray(offset_m, np.float64), joints)
+    """A :class:`Plan` whose opening centre follows ``axis_points (N, 3)``: orientations from the smoothed path
+    direction (or from ``tangents (N, 3)`` when given: a re-planned path keeps the orientation it had while it
+    backs off), the gripper ``rim_offset_m`` above the centre along each frame's ``-z``; checked against the
+    robot's reach."""
+    pts = np.asarray(axis_points, np.float64)
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+    tan = smoothed_tangents(pts, arc, config.blend_m) if tangents is None else np.asarray(tangents, np.float64)
+    quats = orientations(tan)
+    up = np.stack([-_frame_from_quaternion(q)[:, 2] for q in quats])
+    grip = pts + config.rim_offset_m * up
+    config.reach.check(grip)
+    g_arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(grip, axis=0), axis=1))])
+    return Plan(grip, quats, g_arc, np.asarray(segment, np.int64), key_points, np.asarray(offset_m, np.float64),
+                joints, pts, tan)  # fmt: skip
+
+
+def _frame_from_quaternion(q: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation matrix (columns: the frame's axes) of a unit quaternion ``(w, x, y, z)``."""
+    w, x, y, z = q
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
 
 
 def plan_dressing(
@@ -327,8 +393,9 @@ def plan_dressing(
     Args:
         joints: the arm's joints (an :class:`ArmJoints` or a mapping with ``shoulder``, ``elbow``, ``wrist``).
         config: planner parameters (defaults: :class:`PlannerConfig`).
-        correction_m: (3,) world offset added to the whole path (the user's voice corrections, re-planning
-            offsets); the rim offset is added on top.
+        correction_m: (3,) world offset of the user's voice corrections: it moves the start, hand and wrist
+            points (where the user says the sleeve should be around the hand); the path then runs on to the elbow
+            and shoulder as motion capture measured them.
 
     Raises:
         PlanError: for missing or non-finite joints, segment lengths outside the human ranges, or a waypoint the
@@ -342,7 +409,6 @@ def plan_dressing(
         if not lo <= value <= hi:
             raise PlanError(f"{name} length {value:.3f} m is outside {lo}-{hi} m: the joint positions are wrong")
     corr = np.zeros(3) if correction_m is None else _point("correction", correction_m)
-    offset = corr + np.array([0.0, 0.0, cfg.rim_offset_m])
     keys = {
         "start": start_point(j, cfg.l_ref_m, cfg.fingers_wrist_m),
         "hand": hand_point(j, cfg.fingers_wrist_m),
@@ -350,5 +416,7 @@ def plan_dressing(
         "elbow": j.elbow,
         "shoulder": j.shoulder,
     }
-    corners = np.stack([keys[k] for k in KEY_POINTS]) + offset
-    return path_from_corners(corners, cfg, j, keys, offset)
+    moved = {"start": corr, "hand": corr, "wrist": corr}
+    corners = np.stack([keys[k] + moved.get(k, 0.0) for k in KEY_POINTS])
+    pts, _, seg = sample_polyline(corners, cfg.spacing_m)
+    return path_from_axis(pts, seg, cfg, j, keys, corr)

@@ -23,7 +23,7 @@ from cml.classic.arm_dressing.planner import (
     Plan,
     PlanError,
     PlannerConfig,
-    orientations,
+    path_from_axis,
     plan_dressing,
 )
 
@@ -75,40 +75,41 @@ def snag_offsets(thumb: np.ndarray, step_m: float = OFFSET_M) -> dict[str, np.nd
 
 
 def replan_after_snag(
-    plan: Plan, current_m: np.ndarray, s_fail_m: float, offset_m: np.ndarray, config: PlannerConfig | None = None,
+    plan: Plan, s_fail_m: float, offset_m: np.ndarray, config: PlannerConfig | None = None,
     back_off_m: float = BACK_OFF_M,
 ) -> Plan:  # fmt: skip
-    """The path after a snag at arc length ``s_fail_m``: from ``current_m`` back ``back_off_m`` along the plan, across
-    to the same point plus ``offset_m``, then the rest of the plan shifted by ``offset_m``.
+    """The path after a snag at the gripper's arc length ``s_fail_m``: from where the plan had got to, back
+    ``back_off_m`` along the path it came, across by ``offset_m``, then the rest of the plan shifted by ``offset_m``.
+    The gripper keeps the orientation it had at each point while it backs off and steps across.
 
     The new plan's ``segment`` is -1 on the back-off and the sidestep and the original segment after that; its
     ``offset_m`` is the original's plus ``offset_m``.
 
     Raises:
-        PlanError: for a non-finite current position or offset, or a point out of the robot's reach.
+        PlanError: for a non-finite arc length or offset, or a point out of the robot's reach.
     """
     cfg = config or PlannerConfig()
-    cur = np.asarray(current_m, np.float64)
     off = np.asarray(offset_m, np.float64)
-    if cur.shape != (3,) or off.shape != (3,) or not (np.all(np.isfinite(cur)) and np.all(np.isfinite(off))):
-        raise PlanError(f"re-planning needs a finite current position and offset, got {cur} and {off}")
-    s_back = max(0.0, float(s_fail_m) - back_off_m)
-    back = plan.point_at(s_back)
-    rest = plan.waypoints_m[plan.arc_m > s_back + 1e-9] + off
-    rest_seg = plan.segment[plan.arc_m > s_back + 1e-9]
-    head = [cur, back, back + off]
-    pts: list[np.ndarray] = [cur]
-    seg: list[int] = [-1]
-    for a, b in zip(head[:-1], head[1:], strict=True):
-        n = max(1, int(np.ceil(float(np.linalg.norm(b - a)) / cfg.spacing_m)))
-        for j in range(1, n + 1):
-            pts.append(a + (b - a) * (j / n))
-            seg.append(-1)
-    pts.extend(rest)
-    seg.extend(int(s) for s in rest_seg)
-    p = np.asarray(pts)
+    if off.shape != (3,) or not np.all(np.isfinite(off)) or not np.isfinite(s_fail_m):
+        raise PlanError(f"re-planning needs a finite arc length and offset, got {s_fail_m} and {off}")
+    s_fail = float(np.clip(s_fail_m, 0.0, plan.length_m))
+    s_back = max(0.0, s_fail - back_off_m)
+
+    def tangent_at(s: float) -> np.ndarray:
+        t = np.array([np.interp(s, plan.arc_m, plan.tangents[:, k]) for k in range(3)])
+        return t / max(float(np.linalg.norm(t)), 1e-12)
+
+    between = np.flatnonzero((plan.arc_m > s_back + 1e-9) & (plan.arc_m < s_fail - 1e-9))[::-1]
+    pts = [plan.axis_at(s_fail), *plan.axis_m[between], plan.axis_at(s_back)]
+    tans = [tangent_at(s_fail), *plan.tangents[between], tangent_at(s_back)]
+    back, t_back = pts[-1], tans[-1]
+    n = max(1, int(np.ceil(float(np.linalg.norm(off)) / cfg.spacing_m)))
+    pts += [back + off * (j / n) for j in range(1, n + 1)]
+    tans += [t_back] * n
+    rest = np.flatnonzero(plan.arc_m > s_back + 1e-9)
+    pts += list(plan.axis_m[rest] + off)
+    tans += list(plan.tangents[rest])
+    seg = [-1] * (len(pts) - len(rest)) + [int(v) for v in plan.segment[rest]]
+    p, t, sg = np.asarray(pts), np.asarray(tans), np.asarray(seg, np.int64)
     keep = np.concatenate([[True], np.linalg.norm(np.diff(p, axis=0), axis=1) > 1e-9])  # drop repeated points
-    p, segment = p[keep], np.asarray(seg, np.int64)[keep]
-    cfg.reach.check(p)
-    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
-    return Plan(p, orientations(p), arc, segment, plan.key_points, plan.offset_m + off, plan.joints)
+    return path_from_axis(p[keep], sg[keep], cfg, plan.joints, plan.key_points, plan.offset_m + off, t[keep])
