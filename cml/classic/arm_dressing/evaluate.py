@@ -59,6 +59,7 @@ from cml.classic.report import (
 )
 from cml.errors import UserError, run_cli
 from cml.markdown import markdown_table
+from cml.robot.interface import WorkspaceError
 
 MOCAP_STD_M = 0.025
 BAND_REPEATS = 20
@@ -219,8 +220,12 @@ def dress(setup: Setup, pose: ArmPose, jacket: str, seed: int, hri: bool, speech
         live = BandDetector(bands[DETECTOR_SENSOR], k)
         noise = SENSOR_NOISE[DETECTOR_SENSOR].apply(np.zeros((6000, 3)), 1.0 / setup.execution.control_dt_s, rng)
 
-        tr = execute(scene, current, est, q_ref, setup.execution, monitor=_live_monitor(live, noise),
-                     tracking=_tracking(setup, rng))
+        try:
+            tr = execute(scene, current, est, q_ref, setup.execution, monitor=_live_monitor(live, noise),
+                         tracking=_tracking(setup, rng))
+        except WorkspaceError as e:
+            rec["refused"] = f"workspace: {e}"
+            break
         rec["attempts"] += 1
         motion_s += tr.duration_s + setup.execution.settle_s
         rec["stops"].append(tr.stopped)
@@ -362,8 +367,15 @@ def speech_check(rates: Sequence[int] = (140, 190), repeats: int = 3) -> dict[st
 
     rng = np.random.default_rng(0)
     voice, rec = Voice(), Recognizer()
+    conf: dict[str, list[float]] = {"vocabulary": [], "other": []}
 
-    def heard(pcm: np.ndarray) -> str | None:
+    def heard(pcm: np.ndarray, said: str | None = None) -> str | None:
+        word, c, _ = rec.score(pcm)
+        if said is not None and word is not None:
+            if said not in VOCABULARY:
+                conf["other"].append(c)
+            elif word == said:
+                conf["vocabulary"].append(c)
         try:
             return rec.recognize(pcm).word
         except Refusal:
@@ -372,19 +384,22 @@ def speech_check(rates: Sequence[int] = (140, 190), repeats: int = 3) -> dict[st
     rows: list[dict[str, Any]] = []
     for w in VOCABULARY:
         for r in rates:
-            hs = [heard(microphone(voice.synthesize(w, r), MIC_SNR_DB, rng)) for _ in range(repeats)]
+            hs = [heard(microphone(voice.synthesize(w, r), MIC_SNR_DB, rng), w) for _ in range(repeats)]
             right = len([1 for h in hs if h == w])
             rows.append({"word": w, "rate": r, "right": right, "refused": hs.count(None),
                          "wrong": [h for h in hs if h is not None and h != w]})  # fmt: skip
     oov_words = ("banana", "hello", "water", "coffee", "thank you", "stop", "apple", "sleeve", "town", "now")
-    oov = [{"word": w, "rate": r, "heard": heard(microphone(voice.synthesize(w, r), MIC_SNR_DB, rng))}
+    oov = [{"word": w, "rate": r, "heard": heard(microphone(voice.synthesize(w, r), MIC_SNR_DB, rng), w)}
            for w in oov_words for r in rates]  # fmt: skip
     noise = [heard(np.clip(rng.normal(0, s, 24000), -32768, 32767).astype(np.int16)) for s in (300, 3000, 10000)]
     total = sum(int(x["right"]) for x in rows)
     n = len(rows) * repeats
     refused = len([1 for o in oov if o["heard"] is None])
     return {"rates": list(rates), "repeats": repeats, "rows": rows, "accuracy": total / n, "utterances": n,
-            "oov": oov, "oov_refused": refused / len(oov), "noise_heard": noise}
+            "oov": oov, "oov_refused": refused / len(oov), "noise_heard": noise,
+            "threshold": rec.config.min_confidence,
+            "lowest_vocabulary_confidence": min(conf["vocabulary"], default=math.nan),
+            "highest_other_confidence": max(conf["other"], default=math.nan)}
 
 
 def speech_markdown(sp: dict[str, Any]) -> str:
@@ -401,7 +416,10 @@ def speech_markdown(sp: dict[str, Any]) -> str:
             + f"\nRecognized: {sp['accuracy'] * 100:.1f} % of {sp['utterances']} utterances. Out-of-vocabulary "
             f"utterances refused: {sp['oov_refused'] * 100:.0f} % of {len(sp['oov'])}"
             + (f" (mapped to a word: {', '.join(oov_bad)})" if oov_bad else "")
-            + f". White noise heard as: {sp['noise_heard']} (None = refused).\n")  # fmt: skip
+            + f". White noise heard as: {sp['noise_heard']} (None = refused). Confidence (log-likelihood ratio per "
+            f"speech frame): lowest of a correctly heard vocabulary word {sp['lowest_vocabulary_confidence']:.2f}, "
+            f"highest of an out-of-vocabulary word {sp['highest_other_confidence']:.2f}, threshold "
+            f"{sp['threshold']:g}.\n")  # fmt: skip
 
 
 # ------------------------------------------------------------------------------------------------ figure
@@ -504,6 +522,10 @@ def _main(argv: Sequence[str] | None) -> int:
             for seed in range(args.roc_repeats):
                 for inject in (False, True):
                     roc.append(roc_run(setup, pose, jacket, seed, inject))
+                    r = roc[-1]
+                    print(f"open loop {pose.name} {jacket} seed {seed} {'injected' if inject else 'nominal '}: "
+                          f"success {r['success']:.0f}, max z " + ", ".join(f"{s} {np.max(r['_z'][s]):.1f}"
+                                                                            for s in SENSORS), flush=True)
     roc_tab = roc_rows(roc, setup.execution.control_dt_s) if roc else []
     roc_md = roc_markdown(roc_tab) if roc_tab else "(no ROC runs)\n"
     print(roc_md)
@@ -555,16 +577,14 @@ def _main(argv: Sequence[str] | None) -> int:
     return 0
 
 
-#: The live detector's k is the smallest whose false-alarm share on the nominal open-loop runs is at most this.
-MAX_LIVE_FALSE_ALARM = 0.1
-
-
 def live_threshold(rows: Sequence[dict[str, Any]]) -> float:
-    """The smallest ``k`` of :data:`K_GRID` at which the live sensor raised a false alarm on at most
-    :data:`MAX_LIVE_FALSE_ALARM` of the nominal open-loop runs (the largest ``k`` when none does)."""
-    mine = [r for r in rows if r["sensor"] == DETECTOR_SENSOR and r["nominal"]]
-    ok = [float(r["k"]) for r in mine if r["false_alarm"] <= MAX_LIVE_FALSE_ALARM]
-    return min(ok) if ok else max(K_GRID)
+    """The ``k`` of :data:`K_GRID` at which the live sensor best separates injected snags from nominal runs on the
+    open-loop runs: the largest Youden index (detected share minus false-alarm share; ties to the larger ``k``)."""
+    mine = [r for r in rows if r["sensor"] == DETECTOR_SENSOR and r["nominal"] and r["injected"]]
+    if not mine:
+        return DETECTOR_K
+    best = max(mine, key=lambda r: (float(r["detected"]) - float(r["false_alarm"]), float(r["k"])))
+    return float(best["k"])
 
 
 def replan_summary(records: Sequence[dict[str, Any]]) -> str:

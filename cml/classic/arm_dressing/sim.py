@@ -34,6 +34,7 @@ from cml.classic.arm_dressing.planner import ArmJoints, Plan, PlanError, Planner
 from cml.classic.arm_dressing.scene import DressingScene
 from cml.classic.arm_dressing.speed import SpeedLaw
 from cml.classic.arm_dressing.workspace import InteractiveWorkspace, WorkspaceInterrupt
+from cml.robot.interface import Workspace
 from cml.robot.sim.tube import equality_force
 
 __all__ = [
@@ -109,6 +110,9 @@ class ExecConfig:
         snag_force_n: sleeve-body contact force above which the body holds the garment (ground truth).
         snag_min_s: for at least this long.
         user: the body model of the speed law.
+        robot_workspace: the one motion check of :mod:`cml.robot.interface` (a box around the seated user and the
+            fastest allowed speed): every plan passes :meth:`~cml.robot.interface.Workspace.check_path` before the
+            gripper moves.
     """
 
     control_dt_s: float = 0.01
@@ -119,6 +123,9 @@ class ExecConfig:
     snag_force_n: float = 3.0
     snag_min_s: float = 0.05
     user: UserBody = field(default_factory=UserBody)
+    robot_workspace: Workspace = field(default_factory=lambda: Workspace(min_xyz_m=(-1.0, -1.2, 0.3),
+                                                                         max_xyz_m=(0.6, 0.6, 1.7),
+                                                                         max_speed_mps=0.25))  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -241,6 +248,10 @@ def execute(
 ) -> Trace:
     """Run ``plan`` in ``scene`` and record it (see the module docstring).
 
+    Raises:
+        WorkspaceError: from the robot's one motion check (a waypoint outside its box, a speed above its limit),
+            before anything moves.
+
     Args:
         scene: the scene; a garment-free one is first placed at the plan's start pose.
         plan: the path; the gripper's commanded offset from the path is ``scene.gripper_offset_m`` (the plan's rim
@@ -258,6 +269,7 @@ def execute(
             (:meth:`Tracking.sample`; the last row holds beyond ``n``).
     """
     cfg = config or ExecConfig()
+    cfg.robot_workspace.check_path("dressing plan", plan.waypoints_m, cfg.speed.v_max_mps * speed_scale)
     m, d = scene.model, scene.data
     dt = cfg.control_dt_s
     sub = max(1, int(round(dt / m.opt.timestep)))
