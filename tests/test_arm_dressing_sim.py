@@ -66,10 +66,11 @@ def test_garment_free_bands_contain_their_own_repeats() -> None:
 
 @pytest.mark.slow
 def test_an_injected_snag_shows_on_the_gyroscope_soon_after_it_starts() -> None:
-    run = roc_run(default_setup(), POSES[1], "light", 0, inject=True)
+    run = roc_run(default_setup(), POSES[2], "light", 0, inject=True)
     z, i0 = run["_z"]["gyro"], run["inject_index"]
     assert i0 > 0
-    assert np.max(z[i0 : i0 + 50]) > 3 * np.max(z[:i0])  # within 0.5 s, far beyond anything before
+    # At a 15-sigma band: quiet before the pull, an alarm within 0.5 s of it.
+    assert np.max(z[:i0]) < 15.0 < np.max(z[i0 : i0 + 50])
 
 
 @pytest.mark.parametrize(
