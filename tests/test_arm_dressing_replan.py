@@ -68,3 +68,17 @@ def test_bad_offset_is_refused() -> None:
     plan = plan_dressing(reachable_joints())
     with pytest.raises(PlanError, match="finite"):
         replan_after_snag(plan, 0.3, np.array([np.nan, 0, 0]))
+
+
+def test_arm_moved_mid_run_joins_the_new_path_from_where_the_opening_is() -> None:
+    old = plan_dressing(reachable_joints())
+    moved = dict(reachable_joints())
+    moved["wrist"] = moved["wrist"] + np.array([0.0, 0.0, 0.06])  # the user lifts the hand
+    s_now = float(old.arc_m[old.segment == 2][0]) + 0.02  # on the wrist-to-elbow segment
+    new = replan_arm_moved(moved, current=old, s_now_m=s_now)
+    np.testing.assert_allclose(new.axis_m[0], old.axis_at(s_now), atol=1e-12)
+    np.testing.assert_allclose(new.waypoints_m[0], old.point_at(s_now), atol=1e-3)  # the gripper does not jump
+    np.testing.assert_allclose(new.axis_m[-1], old.key_points["shoulder"], atol=1e-12)
+    assert new.segment[0] == -1 and set(new.segment[new.segment >= 0].tolist()) <= {2, 3}
+    assert np.linalg.norm(new.axis_m - new.key_points["elbow"], axis=1).min() < 1e-12  # through the new elbow
+    assert np.linalg.norm(new.axis_m - new.key_points["hand"], axis=1).min() > 0.05  # not back over the hand

@@ -17,6 +17,9 @@ through :func:`~.speech.microphone` noise and recognized by pocketsphinx, and th
 a refusal) is what the robot acts on. Dressing time is simulated motion time plus the spoken words' durations and
 the 0.03 m correction moves at :data:`CORRECTION_SPEED_MPS`.
 
+**Arm moved**: the user bends the elbow 20 degrees once the opening has passed the wrist; the robot either carries
+on with its plan or stops when motion capture shows the new arm and re-plans from where the opening is.
+
 **Detection ROC** (open loop: the motion never stops, so one run scores every threshold): nominal runs, runs with
 an injected snag (a constant :data:`INJECT_FORCE_N` pull on the cuff against the motion from a random moment) and
 the nominal runs that failed by the ground truth (physical failures: the hand missed the cuff). For each sensor and
@@ -45,7 +48,13 @@ import numpy as np
 from cml.classic.arm_dressing.detectors import BandDetector, ConfidenceBand, first_alarm
 from cml.classic.arm_dressing.hri import MOTION_WORDS, STEP_M, UserFrame, correction
 from cml.classic.arm_dressing.planner import Plan, PlanError, PlannerConfig, plan_dressing
-from cml.classic.arm_dressing.replan import SNAG_OFFSETS, replan_after_snag, snag_offsets, thumb_direction
+from cml.classic.arm_dressing.replan import (
+    SNAG_OFFSETS,
+    replan_after_snag,
+    replan_arm_moved,
+    snag_offsets,
+    thumb_direction,
+)
 from cml.classic.arm_dressing.scene import JACKETS, POSES, ArmPose, SceneConfig, arm_truth, build_scene
 from cml.classic.arm_dressing.sensors import SENSOR_NOISE, SENSORS, noisy_joints
 from cml.classic.arm_dressing.sim import STOPPED_BY_SPEED_LAW, ExecConfig, Trace, Tracking, execute, sleeve_state
@@ -358,6 +367,97 @@ def roc_markdown(rows: Sequence[dict[str, Any]]) -> str:
     return interval_table(rows, cols)
 
 
+# ------------------------------------------------------------------------------------------- arm moved
+#: The user bends the elbow by this much while the sleeve is on the forearm, over :data:`ARM_MOVE_S`.
+ARM_MOVE_DEG = 20.0
+ARM_MOVE_S = 1.0
+
+
+def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(3, 3) the rotation turning direction ``a`` onto ``b`` about their common normal."""
+    a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
+    axis = np.cross(a, b)
+    s, c = float(np.linalg.norm(axis)), float(a @ b)
+    if s < 1e-12:
+        return np.eye(3)
+    k = axis / s
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + s * kx + (1 - c) * kx @ kx
+
+
+def arm_moved_run(setup: Setup, pose: ArmPose, jacket: str, seed: int, replan: bool) -> dict[str, Any]:
+    """The user bends the elbow :data:`ARM_MOVE_DEG` once the opening has passed the wrist; with ``replan`` the
+    robot stops when motion capture shows the new arm and re-plans from where the opening is
+    (:func:`~.replan.replan_arm_moved`), without it it carries on along the old plan. Motion capture keeps each
+    joint's error (marker placement) across the move. The band detector is off in these runs (only the arm's move
+    is under test)."""
+    rng = np.random.default_rng([2000 + seed, POSES.index(pose), JACKETS.index(jacket)])
+    truth0 = arm_truth(pose, setup.scene.mannequin)
+    err = {k: rng.normal(0.0, MOCAP_STD_M, 3) for k in truth0}
+    est0 = {k: v + err[k] for k, v in truth0.items()}
+    bent = ArmPose(pose.name, pose.elevation_deg, pose.azimuth_deg, pose.elbow_deg + ARM_MOVE_DEG)
+    truth1 = arm_truth(bent, setup.scene.mannequin)
+    est1 = {k: v + err[k] for k, v in truth1.items()}
+    elbow = truth0["elbow"]
+    full = _rotation_between(truth0["wrist"] - elbow, truth1["wrist"] - elbow)
+    angle = math.acos(max(-1.0, min(1.0, (float(np.trace(full)) - 1) / 2)))
+    axis = np.array([full[2, 1] - full[1, 2], full[0, 2] - full[2, 0], full[1, 0] - full[0, 1]])
+    axis = axis / max(float(np.linalg.norm(axis)), 1e-12)
+    plan = plan_dressing(est0, setup.planner)
+    scene = build_scene(pose, jacket, plan.axis_m[0], -plan.tangents[0], setup.scene)
+    q_ref = plan.quaternions[0]
+    s_wrist = float(plan.arc_m[np.argmin(np.linalg.norm(plan.axis_m - plan.key_points["wrist"], axis=1))])
+    dt = setup.execution.control_dt_s
+    state = {"t0": -1.0, "i": 0}
+
+    def monitor(i: int, sample: Any) -> str | None:
+        t = (state["i"] + i + 1) * dt
+        here = np.asarray(scene.data.mocap_pos[scene.target_mocap])
+        s_here = float(plan.arc_m[int(np.argmin(np.linalg.norm(plan.waypoints_m - here, axis=1)))])
+        if state["t0"] < 0 and s_here >= s_wrist + 0.03:
+            state["t0"] = t
+        if state["t0"] >= 0:
+            u = min(1.0, (t - state["t0"]) / ARM_MOVE_S)
+            k = axis * angle * u
+            kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+            th = float(np.linalg.norm(k))
+            rot = np.eye(3) if th < 1e-12 else (np.eye(3) + math.sin(th) / th * kx
+                                                + (1 - math.cos(th)) / th**2 * kx @ kx)  # fmt: skip
+            scene.turn_forearm(rot, elbow)
+            if u >= 1.0 and replan and state.get("replanned") is None:
+                return "arm moved"
+        return None
+
+    tr = execute(scene, plan, est0, q_ref, setup.execution, monitor=monitor, tracking=_tracking(setup, rng))
+    total = tr.duration_s
+    replanned = False
+    if tr.stopped == "arm moved":
+        state["replanned"] = 1
+        state["i"] += len(tr.t_s)
+        new = replan_arm_moved(est1, setup.planner, current=plan, s_now_m=float(tr.s_m[-1]))
+        tr2 = execute(scene, new, est1, q_ref, setup.execution, monitor=monitor, tracking=_tracking(setup, rng))
+        total += tr2.duration_s
+        replanned = True
+    st = sleeve_state(scene, truth1)
+    return {"pose": pose.name, "jacket": jacket, "seed": seed, "replan": replan, "moved": state["t0"] >= 0,
+            "replanned": replanned, "success": st["success"], "time_s": total, "cuff_on_arm": st["cuff_on_arm"],
+            "armhole_to_shoulder_m": st["armhole_to_shoulder_m"]}  # fmt: skip
+
+
+def arm_moved_markdown(runs: Sequence[dict[str, Any]]) -> str:
+    rows = []
+    for replan in (False, True):
+        rs = [r for r in runs if r["replan"] == replan]
+        if not rs:
+            continue
+        rate, ci = rate_with_interval([r["success"] for r in rs])
+        rows.append({"policy": "re-plan from the new joints" if replan else "carry on with the old plan",
+                     "n": len(rs), "success": rate, "success_ci": ci})  # fmt: skip
+    cols = [Column("after the elbow bent " + f"{ARM_MOVE_DEG:.0f}°", "policy"), Column("runs", "n", align="right"),
+            Column("success %", "success", 100, 0)]
+    return interval_table(rows, cols)
+
+
 # ---------------------------------------------------------------------------------------------- speech
 def speech_check(rates: Sequence[int] = (140, 190), repeats: int = 3) -> dict[str, Any]:
     """Each vocabulary word at each rate ``repeats`` times (espeak-ng -> microphone noise -> pocketsphinx), and
@@ -550,24 +650,36 @@ def _main(argv: Sequence[str] | None) -> int:
     print(t1_md)
     replan = replan_summary(records)
     print(replan)
+    moved: list[dict[str, Any]] = []
+    for pose in poses:
+        for jacket in args.jackets:
+            for seed in range(args.repeats):
+                for policy in (False, True):
+                    moved.append(arm_moved_run(setup, pose, jacket, seed, policy))
+                    m = moved[-1]
+                    print(f"arm moved {pose.name} {jacket} seed {seed} {'re-plan' if policy else 'carry on'}: "
+                          f"success {m['success']:.0f}", flush=True)
+    moved_md = arm_moved_markdown(moved)
+    print(moved_md)
     seconds = time.perf_counter() - t0
     result = {"mocap_std_m": MOCAP_STD_M, "detector": {"sensor": DETECTOR_SENSOR, "k": k_live,
               "window": DETECTOR_WINDOW, "band_repeats": BAND_REPEATS}, "table1": rows, "records": records,
               "roc": roc_tab, "roc_runs": [{k: v for k, v in r.items() if k != "_z"} for r in roc],
-              "speech": sp, "seconds": seconds, "table_seconds": t_table}  # fmt: skip
+              "arm_moved": moved, "speech": sp, "seconds": seconds, "table_seconds": t_table}  # fmt: skip
     (out / "metrics.json").write_text(json.dumps(json_safe(result), indent=1))
-    (out / "table.md").write_text(t1_md + "\n" + roc_md + "\n" + replan)
+    (out / "table.md").write_text(t1_md + "\n" + roc_md + "\n" + replan + "\n" + moved_md)
     if args.docs is not None:
         doc = args.docs / "arm_dressing.md"
         command = (f"cml-eval-arm-dressing --repeats {args.repeats} --roc-repeats {args.roc_repeats}"
                    + (f" --poses {' '.join(args.poses)}" if args.poses else "")
                    + (" --no-hri" if args.no_hri else ""))  # fmt: skip
-        head = (f"`{command}`: {len(records)} dressing runs and {len(roc)} open-loop runs, {seconds:.0f} s on this "
-                f"machine. Live detector: {DETECTOR_SENSOR} at k = {k_live:g}.")
+        head = (f"`{command}`: {len(records)} dressing runs, {len(roc)} open-loop runs and {len(moved)} arm-moved "
+                f"runs, {seconds:.0f} s on this machine. Live detector: {DETECTOR_SENSOR} at k = {k_live:g}.")
         text = doc.read_text()
         text = replace_block(text, "arm-dressing-table1", f"{head}\n\n{t1_md}")
         text = replace_block(text, "arm-dressing-roc", roc_md)
         text = replace_block(text, "arm-dressing-replan", replan)
+        text = replace_block(text, "arm-dressing-arm-moved", moved_md)
         if sp is not None:
             text = replace_block(text, "arm-dressing-speech", speech_markdown(sp))
         doc.write_text(text)

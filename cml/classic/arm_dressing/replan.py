@@ -45,14 +45,35 @@ SNAG_OFFSETS: tuple[str, ...] = ("up", "thumb", "up+thumb")
 
 def replan_arm_moved(
     joints: ArmJoints | Mapping[str, object] | None, config: PlannerConfig | None = None,
-    correction_m: np.ndarray | None = None,
+    correction_m: np.ndarray | None = None, current: Plan | None = None, s_now_m: float = 0.0,
 ) -> Plan:  # fmt: skip
     """A fresh plan from the arm's new joint positions, with the corrections the user already gave.
+
+    With ``current`` (the plan being executed, stopped at its arc length ``s_now_m``) the new plan starts where the
+    opening is now and joins the fresh path at its nearest point on the same segment or a later one (the sleeve
+    does not go back over the hand), keeping the gripper's orientation while it joins, then follows it to the
+    shoulder.
 
     Raises:
         PlanError: as :func:`plan_dressing` does.
     """
-    return plan_dressing(joints, config, correction_m)
+    cfg = config or PlannerConfig()
+    fresh = plan_dressing(joints, cfg, correction_m)
+    if current is None:
+        return fresh
+    here = current.axis_at(s_now_m)
+    seg_now = int(current.segment[min(current.index_at(s_now_m), len(current.segment) - 1)])
+    ahead = np.flatnonzero(fresh.segment >= max(seg_now, 0))
+    j = int(ahead[np.argmin(np.linalg.norm(fresh.axis_m[ahead] - here, axis=1))])
+    gap = fresh.axis_m[j] - here
+    n = max(1, int(np.ceil(float(np.linalg.norm(gap)) / cfg.spacing_m)))
+    bridge = [here + gap * (i / n) for i in range(n)]
+    t_now = np.array([np.interp(s_now_m, current.arc_m, current.tangents[:, k]) for k in range(3)])
+    t_now /= max(float(np.linalg.norm(t_now)), 1e-12)
+    pts = np.concatenate([np.asarray(bridge), fresh.axis_m[j:]])
+    tans = np.concatenate([np.tile(t_now, (n, 1)), fresh.tangents[j:]])  # keep the orientation while joining
+    seg = np.concatenate([np.full(n, -1, np.int64), fresh.segment[j:]])
+    return path_from_axis(pts, seg, cfg, fresh.joints, fresh.key_points, fresh.offset_m, tans)
 
 
 def thumb_direction(joints: ArmJoints, midline_m: np.ndarray) -> np.ndarray:

@@ -48,6 +48,8 @@ __all__ = [
 ]
 
 GRIPPER_MASS_KG = 0.6
+#: The geoms that move with the forearm when the elbow bends.
+FOREARM_GEOMS: tuple[str, ...] = ("mannequin_right_forearm", "mannequin_right_hand", "hand_palm", "hand_thumb")
 #: The two jackets of the paper's table: a light one and a stiff one (tube material presets).
 JACKETS: tuple[str, ...] = ("light", "stiff")
 
@@ -176,6 +178,21 @@ class DressingScene:
     body_geoms: np.ndarray
     arm_geoms: np.ndarray
     sensor_adr: dict[str, int]
+
+    def turn_forearm(self, rotation: np.ndarray, elbow_m: np.ndarray) -> None:
+        """Turn the forearm, hand, palm and thumb geoms by ``rotation (3, 3)`` about the elbow ``elbow_m`` from where
+        they were built (the user moving their arm; the next physics step sees it)."""
+        m = self.model
+        if not hasattr(self, "_forearm0"):
+            ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n) for n in FOREARM_GEOMS]
+            self._forearm0 = [(i, np.array(m.geom_pos[i]), np.array(m.geom_quat[i])) for i in ids if i >= 0]
+        q = np.zeros(4)
+        mujoco.mju_mat2Quat(q, np.asarray(rotation, np.float64).ravel())
+        for i, pos, quat in self._forearm0:
+            m.geom_pos[i] = elbow_m + rotation @ (pos - elbow_m)
+            out = np.zeros(4)
+            mujoco.mju_mulQuat(out, q, quat)
+            m.geom_quat[i] = out
 
     def sleeve_vertices(self) -> np.ndarray:
         """(N, 3) current sleeve vertex positions (empty without a garment)."""
