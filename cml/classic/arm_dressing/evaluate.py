@@ -539,8 +539,8 @@ def write_figure(path: Path, setup: Setup | None = None) -> None:
     fig = plt.figure(figsize=(12, 4.6))
     ax = fig.add_subplot(1, 2, 1, projection="3d")
     arm = np.stack([truth[k] for k in ("shoulder", "elbow", "wrist", "fingertip")])
-    ax.plot(*arm.T, "-", color="tan", lw=6, label="arm (shoulder-elbow-wrist-fingertip)")
-    ax.plot(*plan.axis_m.T, ".-", color="tab:red", ms=3, label="opening centre path")
+    ax.plot(*plan.axis_m.T, ".-", color="tab:red", ms=3, lw=0.8, label="opening centre path")
+    ax.plot(*arm.T, "-", color="saddlebrown", lw=9, alpha=0.35, label="arm (shoulder-elbow-wrist-fingertip)")
     ax.plot(*plan.waypoints_m.T, ".", color="k", ms=3, label="gripper waypoints")
     for name, p in plan.key_points.items():
         ax.text(*p, name, fontsize=8)
@@ -561,6 +561,7 @@ def write_figure(path: Path, setup: Setup | None = None) -> None:
     ax.set_zlabel("z m")
     ax.legend(fontsize=7, loc="upper left")
     ax.set_box_aspect((1, 1, 1))
+    ax.view_init(elev=12, azim=-35)
     mid = plan.axis_m.mean(axis=0)
     for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), mid, strict=True):
         setter(c - 0.4, c + 0.4)
