@@ -133,7 +133,8 @@ def _in_final_zone(plan: Plan, s_m: float) -> bool:
 
 # ---------------------------------------------------------------------------------------------- Table I
 class Speech:
-    """The voice and the recognizer, made once (``None`` members when the packages are missing)."""
+    """The voice and the recognizer, made once (raises :class:`~.speech.SpeechUnavailable` when the packages are
+    missing)."""
 
     def __init__(self) -> None:
         from cml.classic.arm_dressing.speech import Recognizer, Voice
@@ -243,9 +244,9 @@ def dress(setup: Setup, pose: ArmPose, jacket: str, seed: int, hri: bool, speech
             break
         if tr.stopped == "alarm":
             rec["alarms"] += 1
-        if speech is not None:
-            speech.voice.say("Something is wrong. I am trying again." if replan else "Something is wrong. Stopping.")
         name = next(tried, None) if tr.stopped == "alarm" and replan else None
+        if speech is not None:
+            speech.voice.say("Something is wrong. I am trying again." if name else "Something is wrong. Stopping.")
         if name is None:
             break
         rel = base_offset + offsets[name] - current.offset_m
