@@ -23,8 +23,11 @@ from cml.classic.trousers.config import TrajectoryConfig
 from cml.classic.trousers.legs import LegModel
 
 SIDES = ("left", "right")
-#: Phase 2 ends this far along the thigh (share of its length); phases 3 and 4 end at the second value.
-THIGH_STOPS = (0.35, 0.6)
+#: Phase 2 ends this far along the (estimated) thigh (share of its length); phases 3 and 4 end at the second
+#: value, a margin past 0.6 of the thigh, where the simulator counts a side as pulled up: the thigh is estimated
+#: from the shin by a fixed proportion (it points at the camera) and the first run's plan, stopping at 0.6 of the
+#: estimate, fell short of the true 0.6 on 15 of 90 trials.
+THIGH_STOPS = (0.35, 0.7)
 
 
 @dataclass
