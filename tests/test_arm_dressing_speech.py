@@ -1,5 +1,9 @@
 """Speech is real: espeak-ng speaks every vocabulary word, pocketsphinx recognizes it; noise and unknown words are
-refused and never move the arm."""
+refused and never move the arm.
+
+Out-of-vocabulary rejection is measured on :data:`~cml.classic.arm_dressing.speech.HELD_OUT_WORDS` (48 words, 96
+utterances at two rates: near-homophones of every command and unrelated words), which share no word with the
+recognizer's filler list or the words its settings were chosen on."""
 
 from __future__ import annotations
 
@@ -17,7 +21,14 @@ pytest.importorskip("pocketsphinx", reason="pocketsphinx is not installed (make 
 if shutil.which("espeak-ng") is None:
     pytest.skip("espeak-ng is not installed (make setup installs the Debian package)", allow_module_level=True)
 
-from cml.classic.arm_dressing.speech import Recognizer, Refusal, Voice, microphone  # noqa: E402
+from cml.classic.arm_dressing.speech import (  # noqa: E402
+    FILLER_WORDS,
+    HELD_OUT_WORDS,
+    Recognizer,
+    Refusal,
+    Voice,
+    microphone,
+)
 
 RATES_WPM = (140, 190)
 SNR_DB = 40.0
@@ -51,11 +62,24 @@ def test_every_word_at_two_speaking_rates_is_recognized(recognizer: Recognizer, 
     assert not [t for t in wrong_motion if t[2] not in ("yes", "no")], wrong_motion
 
 
-@pytest.mark.parametrize("rate", RATES_WPM)
-def test_an_unknown_word_is_refused(recognizer: Recognizer, voice: Voice, rate: int) -> None:
-    pcm = microphone(voice.synthesize("banana", rate), SNR_DB, np.random.default_rng(rate))
-    with pytest.raises(Refusal):
-        recognizer.recognize(pcm)
+def test_the_held_out_words_share_nothing_with_the_fillers_or_the_vocabulary(recognizer: Recognizer) -> None:
+    held = {w for ws in HELD_OUT_WORDS.values() for w in ws}
+    assert not held & set(FILLER_WORDS) and not held & set(VOCABULARY)
+    assert set(recognizer.fillers) <= set(FILLER_WORDS) and not set(recognizer.fillers) & set(VOCABULARY)
+    assert {k for k in HELD_OUT_WORDS if k} == set(VOCABULARY)  # near-homophones of every command
+
+
+def test_held_out_unknown_words_are_refused(recognizer: Recognizer, voice: Voice) -> None:
+    rng = np.random.default_rng(5)
+    trials = [(like, w, r, heard(recognizer, microphone(voice.synthesize(w, r), SNR_DB, rng)))
+              for like, ws in HELD_OUT_WORDS.items() for w in ws for r in RATES_WPM]  # fmt: skip
+    accepted = [t for t in trials if t[3] is not None]
+    # Words that sound like no command are always refused.
+    assert not [t for t in accepted if not t[0]], accepted
+    # All held-out words: at least three in four utterances refused. The filler grammar refused 75 of 96 in
+    # speech_check (20 of 20 unrelated, 55 of 76 near-homophones), the phone-loop ratio alone 65 of 96; the
+    # near-homophones still taken for a command are listed in docs/arm_dressing.md.
+    assert 1 - len(accepted) / len(trials) >= 0.75, accepted
 
 
 def test_noise_and_silence_are_refused(recognizer: Recognizer) -> None:

@@ -462,9 +462,10 @@ def arm_moved_markdown(runs: Sequence[dict[str, Any]]) -> str:
 # ---------------------------------------------------------------------------------------------- speech
 def speech_check(rates: Sequence[int] = (140, 190), repeats: int = 3) -> dict[str, Any]:
     """Each vocabulary word at each rate ``repeats`` times (espeak-ng -> microphone noise -> pocketsphinx), and
-    out-of-vocabulary words and noise that must be refused."""
+    the held-out out-of-vocabulary words (:data:`~.speech.HELD_OUT_WORDS`, once per rate) and noise that must be
+    refused."""
     from cml.classic.arm_dressing.hri import VOCABULARY
-    from cml.classic.arm_dressing.speech import Recognizer, Refusal, Voice, microphone
+    from cml.classic.arm_dressing.speech import HELD_OUT_WORDS, Recognizer, Refusal, Voice, microphone
 
     rng = np.random.default_rng(0)
     voice, rec = Voice(), Recognizer()
@@ -489,15 +490,19 @@ def speech_check(rates: Sequence[int] = (140, 190), repeats: int = 3) -> dict[st
             right = len([1 for h in hs if h == w])
             rows.append({"word": w, "rate": r, "right": right, "refused": hs.count(None),
                          "wrong": [h for h in hs if h is not None and h != w]})  # fmt: skip
-    oov_words = ("banana", "hello", "water", "coffee", "thank you", "stop", "apple", "sleeve", "town", "now")
-    oov = [{"word": w, "rate": r, "heard": heard(microphone(voice.synthesize(w, r), MIC_SNR_DB, rng), w)}
-           for w in oov_words for r in rates]  # fmt: skip
+    oov = [{"word": w, "like": like, "rate": r,
+            "heard": heard(microphone(voice.synthesize(w, r), MIC_SNR_DB, rng), w)}
+           for like, ws in HELD_OUT_WORDS.items() for w in ws for r in rates]  # fmt: skip
     noise = [heard(np.clip(rng.normal(0, s, 24000), -32768, 32767).astype(np.int16)) for s in (300, 3000, 10000)]
     total = sum(int(x["right"]) for x in rows)
     n = len(rows) * repeats
     refused = len([1 for o in oov if o["heard"] is None])
+    by_rate = {r: [o for o in oov if o["rate"] == r] for r in rates}
     return {"rates": list(rates), "repeats": repeats, "rows": rows, "accuracy": total / n, "utterances": n,
             "oov": oov, "oov_refused": refused / len(oov), "noise_heard": noise,
+            "oov_refused_by_rate": {r: len([1 for o in os if o["heard"] is None]) / len(os)
+                                    for r, os in by_rate.items()},
+            "fillers": len(rec.fillers),
             "threshold": rec.config.min_confidence,
             "lowest_vocabulary_confidence": min(conf["vocabulary"], default=math.nan),
             "highest_other_confidence": max(conf["other"], default=math.nan)}
@@ -514,8 +519,10 @@ def speech_markdown(sp: dict[str, Any]) -> str:
         body.append(cells)
     oov_bad = [f"{o['word']}@{o['rate']}→{o['heard']}" for o in sp["oov"] if o["heard"] is not None]
     return (markdown_table(head, body)
-            + f"\nRecognized: {sp['accuracy'] * 100:.1f} % of {sp['utterances']} utterances. Out-of-vocabulary "
-            f"utterances refused: {sp['oov_refused'] * 100:.0f} % of {len(sp['oov'])}"
+            + f"\nRecognized: {sp['accuracy'] * 100:.1f} % of {sp['utterances']} utterances. Held-out "
+            f"out-of-vocabulary utterances refused: {sp['oov_refused'] * 100:.0f} % of {len(sp['oov'])} ("
+            + ", ".join(f"{v * 100:.0f} % at {r} wpm" for r, v in sp["oov_refused_by_rate"].items())
+            + f"; {sp['fillers']} filler words in the grammar)"
             + (f" (mapped to a word: {', '.join(oov_bad)})" if oov_bad else "")
             + f". White noise heard as: {sp['noise_heard']} (None = refused). Confidence (log-likelihood ratio per "
             f"speech frame): lowest of a correctly heard vocabulary word {sp['lowest_vocabulary_confidence']:.2f}, "

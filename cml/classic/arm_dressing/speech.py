@@ -3,15 +3,21 @@
 **Recognition** (:class:`Recognizer`). pocketsphinx from PyPI with the US English acoustic model and dictionary
 that ship inside the package. Two decoders read every utterance:
 
-1. a JSGF grammar of exactly one vocabulary word (:data:`~cml.classic.arm_dressing.hri.VOCABULARY`), which
-   always answers with its best vocabulary word or nothing;
+1. a JSGF grammar of one word: either a vocabulary word (:data:`~cml.classic.arm_dressing.hri.VOCABULARY`) or a
+   **filler** word (:data:`FILLER_WORDS`, a garbage model: common English words and words that sound like a
+   command, "water", "town", "light", "yet", "cup", ... with their pronunciations from the package's dictionary);
 2. a free phone loop (the package's phone language model), the best any sound can score.
 
-The confidence is their acoustic log-likelihood ratio per speech frame, ``(A_grammar - A_phones) / frames`` (the
-classic utterance-verification test; <= 0, nearer 0 when the word explains the sound as well as free phones do).
-An utterance is **refused** (:class:`Refusal`, never a motion) when the grammar finds no word, when it is too
-quiet, or when the confidence is below :attr:`SpeechConfig.min_confidence`. So "banana", a cough or white noise
-gives a refusal naming why, not the nearest command.
+The two tests are the usual pair of out-of-vocabulary rejection. The fillers compete with the commands in the
+same search, so a word that sounds like a command but is closer to a filler ends on the filler and is refused
+(without them the grammar can only answer with its nearest command: "water" was "forward", "town" "down").
+Filler words whose pronunciation equals a command's ("write", "know", "foreword") are left out, since no
+acoustic test can tell them apart. The confidence is the acoustic log-likelihood ratio per speech frame,
+``(A_grammar - A_phones) / frames`` (the classic utterance-verification test; <= 0, nearer 0 when the word explains
+the sound as well as free phones do); it catches sounds that no word, command or filler, explains.
+An utterance is **refused** (:class:`Refusal`, never a motion) when it is too quiet, when the grammar finds no word
+or a filler word, or when the confidence is below :attr:`SpeechConfig.min_confidence`. So "banana", a cough or
+white noise gives a refusal naming why, not the nearest command.
 
 The front end applies vocal-tract-length normalisation (``warp_type=inverse_linear``, factor
 :attr:`SpeechConfig.warp`): the espeak-ng voice's formants sit higher than the model's training speakers'
@@ -43,11 +49,45 @@ import numpy as np
 from cml.classic.arm_dressing.hri import VOCABULARY
 from cml.errors import UserError
 
-__all__ = ["SAMPLE_RATE_HZ", "Recognition", "Recognizer", "Refusal", "SpeechConfig", "SpeechUnavailable", "Voice"]
+__all__ = ["FILLER_WORDS", "HELD_OUT_WORDS", "SAMPLE_RATE_HZ", "Recognition", "Recognizer", "Refusal", "SpeechConfig",
+           "SpeechUnavailable", "Voice"]
 
 SAMPLE_RATE_HZ = 16000
 #: The robot's voice: espeak-ng's US English with its ``f2`` variant.
 DEFAULT_VOICE = "en-us+f2"
+
+#: The garbage model's words: for each command, words that differ from it by about one phone, then common words
+#: a user may say to the robot or around it. Chosen by hand from pocketsphinx's dictionary, and disjoint from the
+#: held-out words the tests and ``cml-eval-arm-dressing`` measure rejection on. Five first choices are left out
+#: because the grammar heard espeak-ng's commands as them at 140-190 wpm: "low", "pup" and "hello" ("up"),
+#: "lift" ("left"), "bright" ("right").
+FILLER_WORDS: tuple[str, ...] = (
+    # yes, no, up, down
+    "yet", "less", "mess", "guess", "yeah", "go", "snow", "so", "show", "new", "cup", "top", "hop",
+    "town", "gown", "crown", "dawn", "done",
+    # left, right, forward, backward
+    "loft", "lest", "leaf", "light", "night", "fight", "white", "water", "order", "for", "border",
+    "coward", "back", "black", "awkward", "bat",
+    # common words
+    "the", "a", "and", "it", "is", "what", "hi", "okay", "please", "thanks", "stop", "wait", "help",
+    "one", "two", "three", "hand", "arm", "sleeve", "jacket", "coffee", "apple", "maybe", "good", "time",
+    "robot", "sorry", "there", "here", "this", "that", "where", "how", "when", "again",
+)  # fmt: skip
+
+#: Words that must be refused, kept out of :data:`FILLER_WORDS` and of every choice of the recognizer's settings:
+#: the out-of-vocabulary rejection is measured on them (tests, ``cml-eval-arm-dressing``). Keyed by the command
+#: they sound like ("" for none). Exact homophones of a command ("write", "know") are not among them.
+HELD_OUT_WORDS: dict[str, tuple[str, ...]] = {
+    "yes": ("chess", "bless", "yell", "nest"),
+    "no": ("toe", "row", "slow", "grow", "though", "now"),
+    "up": ("pop", "cut", "pub", "puck", "cop"),
+    "down": ("brown", "noun", "round", "drown"),
+    "left": ("laughed", "lent", "theft", "deft"),
+    "right": ("kite", "bite", "ride", "wrote", "rice"),
+    "forward": ("daughter", "award", "reward", "toward", "ford"),
+    "backward": ("backyard", "bacon", "haggard", "backpack", "packard"),
+    "": ("table", "window", "music", "seven", "purple", "garden", "pencil", "morning", "doctor", "button"),
+}
 
 
 class SpeechUnavailable(UserError):
@@ -78,7 +118,8 @@ class SpeechConfig:
     """Recognizer settings.
 
     Attributes:
-        vocabulary: the words the grammar allows.
+        vocabulary: the command words.
+        fillers: the garbage model's words.
         min_confidence: refuse below this per-frame log-likelihood ratio.
         min_rms: refuse utterances quieter than this (int16 units).
         warp: the VTLN warp factor (1 = none).
@@ -86,6 +127,7 @@ class SpeechConfig:
     """
 
     vocabulary: tuple[str, ...] = VOCABULARY
+    fillers: tuple[str, ...] = FILLER_WORDS
     min_confidence: float = -7.0
     min_rms: float = 100.0
     warp: float = 1.25
@@ -110,23 +152,40 @@ class Recognizer:
         ps = _pocketsphinx()
         self.config = cfg = config or SpeechConfig()
         model = Path(ps.get_model_path()) / "en-us"
-        pron: dict[str, str] = {}
+        prons: dict[str, list[str]] = {}
         with open(model / "cmudict-en-us.dict", encoding="utf-8") as f:
-            wanted = set(cfg.vocabulary)
+            wanted = set(cfg.vocabulary) | set(cfg.fillers)
             for line in f:
                 word, *phones = line.split()
-                if word in wanted and word not in pron:
-                    pron[word] = " ".join(phones)
-        unknown = [w for w in cfg.vocabulary if w not in pron]
+                base = word.split("(")[0]
+                if base in wanted:
+                    prons.setdefault(base, []).append(" ".join(phones))
+        unknown = [w for w in cfg.vocabulary if w not in prons]
         if unknown:
             raise UserError(f"vocabulary words {unknown} are not in pocketsphinx's dictionary")
+        commands = {p for w in cfg.vocabulary for p in prons[w]}
+        #: the filler words used: in the dictionary, not a command, no pronunciation equal to a command's
+        self.fillers = tuple(w for w in dict.fromkeys(cfg.fillers)
+                             if w in prons and w not in cfg.vocabulary and not commands & set(prons[w]))  # fmt: skip
+        entries = [(w if i == 0 else f"{w}({i + 1})", p) for w in (*cfg.vocabulary, *self.fillers)
+                   for i, p in enumerate(prons[w])]  # fmt: skip
         common = {"hmm": str(model / "en-us"), "loglevel": "FATAL", "warp_type": "inverse_linear",
                   "warp_params": f"{cfg.warp:g}", **cfg.extra}  # fmt: skip
         with tempfile.TemporaryDirectory() as tmp:
-            dic, gram = Path(tmp) / "vocab.dict", Path(tmp) / "vocab.gram"
-            dic.write_text("".join(f"{w} {pron[w]}\n" for w in cfg.vocabulary))
-            gram.write_text(f"#JSGF V1.0;\ngrammar vocab;\npublic <command> = {' | '.join(cfg.vocabulary)};\n")
-            self._grammar = ps.Decoder(dict=str(dic), jsgf=str(gram), pip=cfg.pip, **common)
+            dic = Path(tmp) / "words.dict"
+            dic.write_text("".join(f"{w} {p}\n" for w, p in entries))
+
+            command = f"<command> = {' | '.join(cfg.vocabulary)};"
+
+            def grammar(name: str, rules: list[str]):  # type: ignore[no-untyped-def]
+                gram = Path(tmp) / f"{name}.gram"
+                gram.write_text(f"#JSGF V1.0;\ngrammar {name};\n" + "\n".join(rules) + "\n")
+                return ps.Decoder(dict=str(dic), jsgf=str(gram), pip=cfg.pip, **common)
+
+            self._grammar = grammar("commands", ["public " + command])
+            self._garbage = (grammar("garbage", ["public <utterance> = <command> | <filler>;", command,
+                                                 f"<filler> = {' | '.join(self.fillers)};"])
+                             if self.fillers else None)  # fmt: skip
         self._phones = ps.Decoder(allphone=str(model / "en-us-phone.lm.bin"), lw=2.0, **common)
 
     @staticmethod
@@ -144,7 +203,7 @@ class Recognizer:
         return (hyp.hypstr if hyp is not None and hyp.hypstr else None), score, speech
 
     def score(self, pcm_16k: np.ndarray) -> tuple[str | None, float, int]:
-        """``(grammar's word or None, confidence, word frames)`` without the accept/refuse decision."""
+        """``(commands grammar's word or None, confidence, word frames)`` without the accept/refuse decision."""
         pcm = np.asarray(pcm_16k)
         if pcm.ndim != 1 or pcm.dtype != np.int16:
             raise UserError(f"audio must be 1-D int16 samples at {SAMPLE_RATE_HZ} Hz, got {pcm.dtype} {pcm.shape}")
@@ -158,7 +217,8 @@ class Recognizer:
         """The vocabulary word in ``pcm_16k`` (1-D int16 at 16 kHz).
 
         Raises:
-            Refusal: too quiet, no word found, several words, or a confidence below the threshold.
+            Refusal: too quiet, no word found, a filler word, or a confidence below
+                :attr:`SpeechConfig.min_confidence`.
         """
         pcm = np.asarray(pcm_16k)
         rms = float(np.sqrt(np.mean(pcm.astype(np.float64) ** 2))) if pcm.size else 0.0
@@ -167,8 +227,9 @@ class Recognizer:
         word, conf, frames = self.score(pcm)
         if word is None:
             raise Refusal("no vocabulary word heard")
-        if word not in self.config.vocabulary:
-            raise Refusal(f"heard {word!r}, which is not one vocabulary word")
+        other = self._decode(self._garbage, pcm)[0] if self._garbage is not None else word
+        if other not in self.config.vocabulary:
+            raise Refusal(f"heard {other!r}, which is not a command word")
         if conf < self.config.min_confidence:
             raise Refusal(f"not sure it was {word!r} (confidence {conf:.2f} < {self.config.min_confidence}): say again")
         return Recognition(word, conf, frames)
