@@ -1,23 +1,25 @@
 """Speech: offline recognition of the fixed vocabulary (pocketsphinx) and the robot's voice (espeak-ng).
 
 **Recognition** (:class:`Recognizer`). pocketsphinx from PyPI with the US English acoustic model and dictionary
-that ship inside the package. Two decoders read every utterance:
+that ship inside the package. Three decoders read every utterance:
 
-1. a JSGF grammar of one word: either a vocabulary word (:data:`~cml.classic.arm_dressing.hri.VOCABULARY`) or a
-   **filler** word (:data:`FILLER_WORDS`, a garbage model: common English words and words that sound like a
-   command, "water", "town", "light", "yet", "cup", ... with their pronunciations from the package's dictionary);
-2. a free phone loop (the package's phone language model), the best any sound can score.
+1. a JSGF grammar of exactly one vocabulary word (:data:`~cml.classic.arm_dressing.hri.VOCABULARY`), which
+   always answers with its best vocabulary word or nothing;
+2. a free phone loop (the package's phone language model), the best any sound can score;
+3. the **garbage model**: a JSGF grammar of one word that is either a vocabulary word or a filler word
+   (:data:`FILLER_WORDS`: words that sound like a command, "water", "town", "light", "yet", "cup", ..., and common
+   English words, with their pronunciations from the package's dictionary).
 
-The two tests are the usual pair of out-of-vocabulary rejection. The fillers compete with the commands in the
-same search, so a word that sounds like a command but is closer to a filler ends on the filler and is refused
-(without them the grammar can only answer with its nearest command: "water" was "forward", "town" "down").
-Filler words whose pronunciation equals a command's ("write", "know", "foreword") are left out, since no
-acoustic test can tell them apart. The confidence is the acoustic log-likelihood ratio per speech frame,
-``(A_grammar - A_phones) / frames`` (the classic utterance-verification test; <= 0, nearer 0 when the word explains
-the sound as well as free phones do); it catches sounds that no word, command or filler, explains.
-An utterance is **refused** (:class:`Refusal`, never a motion) when it is too quiet, when the grammar finds no word
-or a filler word, or when the confidence is below :attr:`SpeechConfig.min_confidence`. So "banana", a cough or
-white noise gives a refusal naming why, not the nearest command.
+These are the usual two tests of out-of-vocabulary rejection. The confidence is the acoustic log-likelihood ratio
+of 1 against 2 per speech frame, ``(A_grammar - A_phones) / frames`` (utterance verification; <= 0, nearer 0 when
+the word explains the sound as well as free phones do); it catches sounds that no command explains. In 3 the
+fillers compete with the commands in one search, so a word that sounds like a command but is nearer a filler ends
+on the filler (without them the grammar can only answer with its nearest command: "water" was "forward", "town"
+"down"). Filler words pronounced like a command ("write", "know", "foreword") are left out: no acoustic test can
+tell them apart. An utterance is **refused** (:class:`Refusal`, never a motion) when it is too quiet, when 1 finds
+no word, when 3's best word is a filler, or when the confidence is below :attr:`SpeechConfig.min_confidence`. So
+"banana", a cough or white noise gives a refusal naming why, not the nearest command; a word one phone from a
+command can still pass as it (the rates are in ``docs/arm_dressing.md``).
 
 The front end applies vocal-tract-length normalisation (``warp_type=inverse_linear``, factor
 :attr:`SpeechConfig.warp`): the espeak-ng voice's formants sit higher than the model's training speakers'
