@@ -4,7 +4,7 @@
 # or spread, wrinkled and folded on wooden boards seen from above), everything at once (stage `all`), so the category
 # head trains while the landmarks keep their supervision (the paper's `whole` stage moved the backbone under the
 # frozen landmark branch and cost landmark accuracy in the first long run).
-# Render the data first (the measured time is in docs/sim.md):
+# Render the data first (benchmarks/bench_sim.py --realistic N prints its rate):
 #   cml-synth data/realistic --mode realistic --count 2500 --seed 303 --size 400 300
 # Resumable: run it again with resume=auto and the same out_dir.
 defaults:

@@ -58,8 +58,8 @@ SPLITS = ("train",) * 8 + ("val", "test")
 HANGING_FRACTION = 0.3
 #: Share of ``realistic`` samples in the In-Lab scene (the rest are the CTU scene).
 LAB_FRACTION = 0.6
-#: Mesh spacing per mode when none is given: the realistic garments have two panels, so a coarser mesh keeps the
-#: draping simulation about as fast as one sheet at 0.035 m.
+#: Mesh spacing per mode when none is given: the realistic garments have two panels that collide with each other
+#: while they drape, so they get a coarser mesh.
 DEFAULT_SPACING_M = {"geometric": 0.035, "physical": 0.035, "realistic": 0.045}
 #: Cloth of the realistic mode: softer than the default sheet (young 5e6 instead of 5e7), so sleeves and legs fall.
 REALISTIC_PHYSICS = PhysicsConfig(young=5e6)

@@ -98,6 +98,12 @@ class GarmentWorld:
         self._mocap = [int(m.body_mocapid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"gripper{i}")])
                        for i in range(NUM_GRIPPERS)]
         self._eq = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, f"grasp{i}") for i in range(NUM_GRIPPERS)]
+        # Lab scene: the mocap slot of each drawn arm part, per gripper (looked up once, posed before each render).
+        body = mujoco.mjtObj.mjOBJ_BODY
+        self._arm_mocap = [
+            [int(m.body_mocapid[mujoco.mj_name2id(m, body, f"arm{i}_{part}")]) for part in ARM_PARTS]
+            for i in range(NUM_GRIPPERS)
+        ] if appearance.scene == "lab" else []
         tri = garment.triangles
         self._vertex_triangles = {int(v): tri[np.any(tri == v, axis=1)] for v in garment.landmark_vertex if v >= 0}
         self._renderer: FrameRenderer | None = None
@@ -378,12 +384,11 @@ class GarmentWorld:
 
     def _pose_arms(self) -> None:
         """Lab scene: put the drawn arms where they hold the grippers (visual only), then recompute positions."""
-        m, d = self.model, self.data
-        for i, mocap in enumerate(self._mocap):
-            for part, (pos, quat) in zip(ARM_PARTS, arm_part_poses(d.mocap_pos[mocap]), strict=True):
-                body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"arm{i}_{part}")
-                d.mocap_pos[m.body_mocapid[body]] = pos
-                d.mocap_quat[m.body_mocapid[body]] = quat
+        d = self.data
+        for gripper, parts in zip(self._mocap, self._arm_mocap, strict=True):
+            for slot, (pos, quat) in zip(parts, arm_part_poses(d.mocap_pos[gripper]), strict=True):
+                d.mocap_pos[slot] = pos
+                d.mocap_quat[slot] = quat
         self._forward_positions()
 
     def close(self) -> None:
