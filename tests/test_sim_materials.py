@@ -57,3 +57,23 @@ def test_scene_textures_and_camera_effects() -> None:
     assert 0.5 < np.abs(noisy.astype(np.float64) - 128).mean() < 8
     again, _ = camera_effects(frame, np.random.default_rng(2))
     np.testing.assert_array_equal(noisy, again)
+
+
+def test_chest_graphics_on_plain_tops_only_upright_above_the_middle() -> None:
+    rng = np.random.default_rng(4)
+    tops = [sample_cloth(rng, upper=True) for _ in range(400)]
+    with_graphic = [c for c in tops if c.graphic_seed]
+    assert all(c.kind in ("jersey", "knit") for c in with_graphic)
+    plain = sum(c.kind in ("jersey", "knit") for c in tops)
+    assert 0.2 < len(with_graphic) / plain < 0.4  # GRAPHIC_P of the plain tops
+    assert not any(sample_cloth(rng, upper=False).graphic_seed for _ in range(200))
+    dark = Cloth(kind="jersey", rgb=(0.08, 0.08, 0.09), seed=1)
+    printed = Cloth(kind="jersey", rgb=(0.08, 0.08, 0.09), seed=1, graphic_seed=8)
+    bare, tex = cloth_texture(dark, 128).astype(np.float64), cloth_texture(printed, 128).astype(np.float64)
+    np.testing.assert_array_equal(tex, cloth_texture(printed, 128))
+    changed = np.abs(tex - bare).max(axis=2) > 60  # a light print on dark cloth
+    rows, cols = np.nonzero(changed)
+    assert changed.mean() > 0.01
+    # MuJoCo maps texture row r to v = r / size (row 0 at the hem): the print lies above the middle in v.
+    assert rows.min() > 0.3 * 128 and rows.mean() > 0.5 * 128
+    assert 0.2 * 128 < cols.mean() < 0.8 * 128

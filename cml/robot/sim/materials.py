@@ -2,7 +2,8 @@
 robot scenes.
 
 Cloth (:data:`CLOTHS`): plain jersey in the colours garments mostly have (white, greys, black, navy, beige and muted
-colours), denim (indigo twill), knits (ribs), stripes and prints (dots, checks). Relief (jersey loops, twill ribs,
+colours), denim (indigo twill), knits (ribs), stripes and prints (dots, checks); a share of the plain tops carry a
+chest graphic (a word or two in block letters, or a badge), as so many real T-shirts and sweaters do. Relief (jersey loops, twill ribs,
 knit ribs) is a height field shaded into the texture like a normal map lit from the upper left, so the cloth shows
 its weave under MuJoCo's plain shading. Scene surfaces: wooden boards (the In-Lab table, the CTU floor) and a
 painted lab wall. Every texture is a pure function of its parameters and seed.
@@ -13,7 +14,7 @@ JPEG compression.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -21,6 +22,9 @@ import numpy as np
 #: Cloth kinds, drawn with the weights of :data:`CLOTH_WEIGHTS`.
 CLOTHS: tuple[str, ...] = ("jersey", "denim", "knit", "stripes", "print")
 CLOTH_WEIGHTS: tuple[float, ...] = (0.45, 0.2, 0.12, 0.12, 0.11)
+
+#: Share of plain (jersey, knit) upper-body garments drawn with a chest graphic.
+GRAPHIC_P = 0.3
 
 #: Garment colours (RGB in [0, 1]) real garments mostly have; jersey, knit and stripes draw from these.
 PALETTE: dict[str, tuple[float, float, float]] = {
@@ -50,6 +54,7 @@ class Cloth:
         scale: pattern repeats across the texture (the texture spans the whole garment).
         relief: strength of the shaded relief, 0 = flat.
         seed: the texture's noise seed.
+        graphic_seed: seed of a chest graphic (:func:`draw_graphic`); 0 = none.
     """
 
     kind: str = "jersey"
@@ -58,6 +63,7 @@ class Cloth:
     scale: float = 40.0
     relief: float = 0.5
     seed: int = 0
+    graphic_seed: int = 0
 
 
 def _palette_colour(rng: np.random.Generator, jitter: float = 0.04) -> tuple[float, float, float]:
@@ -68,8 +74,9 @@ def _palette_colour(rng: np.random.Generator, jitter: float = 0.04) -> tuple[flo
     return (float(rgb[0]), float(rgb[1]), float(rgb[2]))
 
 
-def sample_cloth(rng: np.random.Generator) -> Cloth:
-    """Draw a cloth: kind by :data:`CLOTH_WEIGHTS`, colours from :data:`PALETTE` (denim: an indigo shade)."""
+def sample_cloth(rng: np.random.Generator, upper: bool = False) -> Cloth:
+    """Draw a cloth: kind by :data:`CLOTH_WEIGHTS`, colours from :data:`PALETTE` (denim: an indigo shade); for an
+    ``upper`` garment of plain cloth, a chest graphic with probability :data:`GRAPHIC_P`."""
     p = np.asarray(CLOTH_WEIGHTS) / np.sum(CLOTH_WEIGHTS)
     kind = CLOTHS[int(rng.choice(len(CLOTHS), p=p))]
     rgb, rgb2 = _palette_colour(rng), _palette_colour(rng)
@@ -78,8 +85,51 @@ def sample_cloth(rng: np.random.Generator) -> Cloth:
         rgb = tuple(float(c) for c in np.clip(np.array([0.12, 0.2, 0.38]) * shade, 0, 1))  # type: ignore[assignment]
         rgb2 = (0.75, 0.78, 0.85)
     scale = {"jersey": 60.0, "denim": 70.0, "knit": 25.0, "stripes": 8.0, "print": 10.0}[kind]
-    return Cloth(kind, rgb, rgb2, float(scale * rng.uniform(0.6, 1.5)), float(rng.uniform(0.3, 1.0)),
-                 int(rng.integers(2**31)))  # fmt: skip
+    cloth = Cloth(kind, rgb, rgb2, float(scale * rng.uniform(0.6, 1.5)), float(rng.uniform(0.3, 1.0)),
+                  int(rng.integers(2**31)))  # fmt: skip
+    if upper and kind in ("jersey", "knit") and rng.random() < GRAPHIC_P:
+        cloth = replace(cloth, graphic_seed=int(rng.integers(1, 2**31)))
+    return cloth
+
+
+def draw_graphic(albedo: np.ndarray, seed: int) -> np.ndarray:
+    """Print a chest graphic into ``albedo (size, size, 3) float32`` (u right, v up, spanning the garment's box):
+    one or two words of 3-8 block letters or a badge (disc, ring or panel), 25-55 % of the garment's width, centred
+    a little above the middle, in a colour far from the cloth's (a light print on dark cloth, dark on light)."""
+    rng = np.random.default_rng(seed)
+    size = albedo.shape[0]
+    base = albedo.mean(axis=(0, 1))
+    ink_rgb = np.asarray(_palette_colour(rng), np.float32)
+    if abs(float(ink_rgb.mean() - base.mean())) < 0.35:
+        ink_rgb = np.full(3, 0.9 if base.mean() < 0.5 else 0.1, np.float32)
+    ink = np.zeros((size, size), np.uint8)
+    width = rng.uniform(0.25, 0.55) * size
+    cx, cy = size * rng.uniform(0.44, 0.56), size * (1.0 - rng.uniform(0.55, 0.68))  # in the upright drawing
+    if rng.random() < 0.65:
+        letters = "ABCDEFGHIJKLMNOPRSTUVWYZ"
+        lines = ["".join(rng.choice(list(letters), int(rng.integers(3, 9)))) for _ in range(int(rng.integers(1, 3)))]
+        thick = int(rng.integers(1, 4)) * max(1, size // 128)
+        font = cv2.FONT_HERSHEY_DUPLEX if rng.random() < 0.5 else cv2.FONT_HERSHEY_SIMPLEX
+        (tw, th), _ = cv2.getTextSize(max(lines, key=len), font, 1.0, thick)
+        scale = width / max(tw, 1)
+        step = 1.5 * th * scale
+        for i, line in enumerate(lines):
+            (lw, _), _ = cv2.getTextSize(line, font, scale, thick)
+            y = cy + (i - 0.5 * (len(lines) - 1)) * step + 0.5 * th * scale
+            cv2.putText(ink, line, (int(cx - lw / 2), int(y)), font, scale, 255, thick, cv2.LINE_AA)
+    else:
+        shape = int(rng.integers(3))
+        r = int(0.5 * width)
+        if shape == 0:
+            cv2.circle(ink, (int(cx), int(cy)), r, 255, -1, cv2.LINE_AA)
+        elif shape == 1:
+            cv2.circle(ink, (int(cx), int(cy)), r, 255, max(2, r // 5), cv2.LINE_AA)
+        else:
+            h = int(r * rng.uniform(0.4, 0.9))
+            cv2.rectangle(ink, (int(cx) - r, int(cy) - h), (int(cx) + r, int(cy) + h), 255, -1)
+    # MuJoCo puts texture row r at v = r / size (row 0 at the garment's bottom): drawn upright, then flipped.
+    a = (np.flipud(ink).astype(np.float32) / 255.0 * rng.uniform(0.75, 1.0))[..., None]
+    return albedo * (1 - a) + ink_rgb[None, None] * a
 
 
 def _smooth_noise(rng: np.random.Generator, size: int, cells: int) -> np.ndarray:
@@ -140,6 +190,8 @@ def cloth_texture(cloth: Cloth, size: int = 256) -> np.ndarray:
         albedo = rgb[None, None] * (1 - ink[..., None]) + rgb2[None, None] * ink[..., None]
         albedo = albedo * (1 + mottle + grain)[..., None]
         height = 0.5 * np.sin(4 * f * x)
+    if cloth.graphic_seed:
+        albedo = draw_graphic(np.asarray(albedo, np.float32), cloth.graphic_seed)
     out = _shade(np.asarray(albedo, np.float32), height * (cloth.relief / max(cloth.scale, 1.0)) * size / 40.0, 1.0)
     return np.round(out * 255).astype(np.uint8)
 

@@ -45,12 +45,12 @@ import numpy as np
 
 from cml.data import inlab
 from cml.robot.interface import Observation
-from cml.robot.sim.garments import DEFAULT_PARAMS, GARMENT_TYPES, Garment, GarmentParams, make_garment, two_layer
+from cml.robot.sim.garments import CATEGORY_TYPE_UPPER, DEFAULT_PARAMS, GARMENT_TYPES, Garment, GarmentParams, make_garment, two_layer
 from cml.robot.sim.materials import camera_effects, sample_cloth
 from cml.robot.sim.scene import DEFAULT_CAMERAS, Appearance, CameraSpec, PhysicsConfig, sample_appearance
 from cml.robot.sim.states import GEOMETRIC_STATES, apply_folds, jitter_fold, random_folds, state_folds
 
-GENERATOR_VERSION = "1.0"
+GENERATOR_VERSION = "1.1"
 MODES = ("geometric", "physical", "realistic")
 CAMERAS = ("top", "oblique")
 SPLITS = ("train",) * 8 + ("val", "test")
@@ -177,7 +177,7 @@ def _realistic_scene(
     """Draw the scene of a realistic sample: ``(state, camera name, appearance, camera, folds, vertices)``; the
     vertices are ``None`` for the lab scene (physics places the cloth)."""
     lab = rng.random() < LAB_FRACTION
-    cloth = sample_cloth(rng)
+    cloth = sample_cloth(rng, upper=garment.category_type == CATEGORY_TYPE_UPPER)
     scene_seed = int(rng.integers(2**31))
     extent = float(np.ptp(garment.vertices[:, :2], axis=0).max())
     if lab:
