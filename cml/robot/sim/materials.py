@@ -3,10 +3,10 @@ robot scenes.
 
 Cloth (:data:`CLOTHS`): plain jersey in the colours garments mostly have (white, greys, black, navy, beige and muted
 colours), denim (indigo twill), knits (ribs), stripes and prints (dots, checks); a share of the plain tops carry a
-chest graphic (a word or two in block letters, or a badge), as so many real T-shirts and sweaters do. Relief (jersey loops, twill ribs,
-knit ribs) is a height field shaded into the texture like a normal map lit from the upper left, so the cloth shows
-its weave under MuJoCo's plain shading. Scene surfaces: wooden boards (the In-Lab table, the CTU floor) and a
-painted lab wall. Every texture is a pure function of its parameters and seed.
+chest graphic (a word or two in block letters, or a badge), as so many real T-shirts and sweaters do. Relief (jersey
+loops, twill ribs, knit ribs) is a height field shaded into the texture like a normal map lit from the upper left, so
+the cloth shows its weave under MuJoCo's plain shading. Scene surfaces: wooden boards (the In-Lab table, the CTU
+floor) and a painted lab wall. Every texture is a pure function of its parameters and seed.
 
 The images themselves get what a real camera adds (:func:`camera_effects`): sensor noise, slight defocus blur and
 JPEG compression.

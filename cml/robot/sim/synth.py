@@ -45,7 +45,15 @@ import numpy as np
 
 from cml.data import inlab
 from cml.robot.interface import Observation
-from cml.robot.sim.garments import CATEGORY_TYPE_UPPER, DEFAULT_PARAMS, GARMENT_TYPES, Garment, GarmentParams, make_garment, two_layer
+from cml.robot.sim.garments import (
+    CATEGORY_TYPE_UPPER,
+    DEFAULT_PARAMS,
+    GARMENT_TYPES,
+    Garment,
+    GarmentParams,
+    make_garment,
+    two_layer,
+)
 from cml.robot.sim.materials import camera_effects, sample_cloth
 from cml.robot.sim.scene import DEFAULT_CAMERAS, Appearance, CameraSpec, PhysicsConfig, sample_appearance
 from cml.robot.sim.states import GEOMETRIC_STATES, apply_folds, jitter_fold, random_folds, state_folds
