@@ -114,7 +114,7 @@ class _Arm:
     def observe(self, camera: str = "top") -> Observation:
         raise NotImplementedError
 
-    def pick_place(self, pick_xyz: np.ndarray, place_xyz: np.ndarray, lift_m: float = 0.1) -> None:
+    def pick_place(self, pick_xyz: np.ndarray, place_xyz: np.ndarray, lift_m: float = 0.1, arc: bool = False) -> None:
         self.workspace.check_pick_place(pick_xyz, place_xyz, lift_m, 0.5)
 
     def move_grippers(self, targets_xyz: Mapping[int, np.ndarray], speed_mps: float) -> None:
@@ -130,7 +130,7 @@ class _OneArm:
     def observe(self, camera: str = "top") -> Observation:
         raise NotImplementedError
 
-    def pick_place(self, pick_xyz: np.ndarray, place_xyz: np.ndarray, lift_m: float = 0.1) -> None:
+    def pick_place(self, pick_xyz: np.ndarray, place_xyz: np.ndarray, lift_m: float = 0.1, arc: bool = False) -> None:
         return None
 
     def reset(self, state: str = "flat") -> None:

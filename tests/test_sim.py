@@ -11,6 +11,7 @@ from cml.data.tables import FLIP_INDICES, LANDMARK_NAMES, NO_CATEGORY, category_
 from cml.robot.interface import Robot, WorkspaceError
 from cml.robot.sim.garments import GARMENT_TYPES, make_garment
 from cml.robot.sim.states import Fold, apply_folds, fold_vertices, geometric_state, state_folds
+from cml.robot.sim.world import carry_path
 
 SLOT = {n: i for i, n in enumerate(LANDMARK_NAMES)}
 
@@ -130,6 +131,24 @@ def test_pick_place_moves_the_grasped_landmark_to_the_target(towel_world) -> Non
     target = pick + np.array([0.12, -0.08, 0.0])
     w.pick_place(pick, target, lift_m=0.08)
     assert w.last_pick is not None and w.last_pick.landmark == slot
+    assert np.linalg.norm(w.landmarks_xyz()[slot] - target) < 0.02
+
+
+def test_an_arc_carry_flips_around_the_midpoint_and_lands_at_the_target(towel_world) -> None:  # type: ignore[no-untyped-def]
+    start, end = np.array([0.1, 0.2, 0.002]), np.array([0.1, -0.1, 0.002])
+    arc = carry_path(start, end, lift_m=0.15, arc=True)  # lift = half the distance: a semicircle
+    mid = 0.5 * (start + end)
+    np.testing.assert_allclose(np.linalg.norm(arc - mid, axis=1), 0.15, atol=1e-9)  # as far from the fold line
+    np.testing.assert_allclose(arc[[0, -1]], [start, end], atol=1e-12)
+    assert np.allclose(arc[:, 0], 0.1) and arc[:, 2].max() == pytest.approx(0.152)
+    box = carry_path(start, end, lift_m=0.15)
+    np.testing.assert_allclose(box[1], [0.1, 0.2, 0.152])  # the box goes straight up first
+    w = towel_world
+    w.reset("flat", settle_s=0.0)
+    slot = SLOT["right_hem"]
+    pick = w.landmarks_xyz()[slot]
+    target = pick + np.array([0.0, -0.12, 0.0])
+    w.pick_place(pick, target, lift_m=0.06, arc=True)
     assert np.linalg.norm(w.landmarks_xyz()[slot] - target) < 0.02
 
 

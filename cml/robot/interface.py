@@ -258,8 +258,9 @@ class Robot(Protocol):
         """Capture one frame from the named camera."""
         ...
 
-    def pick_place(self, pick_xyz: np.ndarray, place_xyz: np.ndarray, lift_m: float = 0.1) -> None:
-        """Grasp the cloth at ``pick_xyz``, carry it ``lift_m`` above, lay it down at ``place_xyz``.
+    def pick_place(self, pick_xyz: np.ndarray, place_xyz: np.ndarray, lift_m: float = 0.1, arc: bool = False) -> None:
+        """Grasp the cloth at ``pick_xyz``, carry it ``lift_m`` above, lay it down at ``place_xyz``: up, across and
+        down, or with ``arc`` along a half-ellipse ``lift_m`` high in the middle (a flap flipped over its fold line).
 
         Implementations call :meth:`Workspace.check_pick_place` before moving.
         """

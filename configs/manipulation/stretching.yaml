@@ -18,6 +18,7 @@ policy:
   lift_m: 0.08
   lift_per_m: 0.5
   stretch_lift_m: 0.02
+  place_motion: arc
   edge_margin_m: 0.03
   grasp_inset_m: 0.01
   max_steps: 20

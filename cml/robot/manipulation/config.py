@@ -19,6 +19,7 @@ from cml.data.tables import NUM_LANDMARKS
 
 ORDERINGS: tuple[str, ...] = ("paper", "gain")
 STRETCHES: tuple[str, ...] = ("random", "directed")
+PLACE_MOTIONS: tuple[str, ...] = ("box", "arc")
 
 
 @dataclass(frozen=True)
@@ -46,6 +47,9 @@ class StretchConfig:
         lift_per_m: a placement carries ``max(lift_m, lift_per_m * distance)`` high (capped by the workspace's
             ``max_lift_m``): a flap lying folded over has to swing over its fold line, as high as it is long.
         stretch_lift_m: the carry height of a stretching pull (low: the pull drags the garment over the table).
+        place_motion: how a placement carries the landmark: ``"box"`` (up, across, down) or ``"arc"`` (a
+            half-ellipse through the carry height, the flip of a flap over its fold line, which keeps the grasped
+            point at its distance from the fold; see :meth:`cml.robot.sim.world.GarmentWorld.pick_place`).
         grasp_inset_m: a stretching pull grasps this far inside the outline (towards the centre).
         edge_margin_m: pulls are shortened to end this far inside the workspace box.
         max_steps: step limit (manipulations per episode).
@@ -82,6 +86,7 @@ class StretchConfig:
     lift_m: float = 0.08
     lift_per_m: float = 0.5
     stretch_lift_m: float = 0.02
+    place_motion: str = "box"
     edge_margin_m: float = 0.03
     grasp_inset_m: float = 0.01
     max_steps: int = 20
@@ -97,6 +102,8 @@ class StretchConfig:
     def __post_init__(self) -> None:
         if self.ordering not in ORDERINGS:
             raise ValueError(f"ordering must be one of {ORDERINGS}, got {self.ordering!r}")
+        if self.place_motion not in PLACE_MOTIONS:
+            raise ValueError(f"place_motion must be one of {PLACE_MOTIONS}, got {self.place_motion!r}")
         if self.stretch not in STRETCHES:
             raise ValueError(f"stretch must be one of {STRETCHES}, got {self.stretch!r}")
         if len(self.landmark_weights) != NUM_LANDMARKS:

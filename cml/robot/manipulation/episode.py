@@ -256,7 +256,10 @@ def run_episode(
         t3 = time.perf_counter()
         clock = getattr(robot, "sim_time_s", None)
         try:
-            robot.pick_place(pick, place, lift)
+            if decision.mode == "place" and config.place_motion == "arc":
+                robot.pick_place(pick, place, lift, arc=True)
+            else:
+                robot.pick_place(pick, place, lift)
         except WorkspaceError as e:  # the robot's own check (e.g. no cloth under the pick): nothing moved
             outcome, reason = "refused", f"refused by the robot: {e}"
             refused_moved = clock is not None and getattr(robot, "sim_time_s", None) != clock

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 
 from cml.errors import run_cli
 from cml.markdown import MISSING, markdown_table
@@ -134,10 +135,12 @@ OURS = {"ordering": "gain", "stretch": "directed", "robust_alignment": True, "sk
         "recentre": True}
 
 
-def default_runs(network: bool, classification_error: float = 0.2) -> list[RunSpec]:
+def default_runs(network: bool, classification_error: float = 0.2,
+                 network_policy: Mapping[str, Any] | None = None) -> list[RunSpec]:
     """The rows. Oracle perception with the paper's method and with ours on the simulator's named states (flaps
     tucked under), the same two on the folded states with the flap laid over, ours with classification errors
-    (flap over, and crumbled), and, with a network, its two rows (flap over, and crumbled)."""
+    (flap over, and crumbled), and, with a network, its two rows (flap over, and crumbled), with
+    ``network_policy`` (its certainty limits, :mod:`cml.robot.manipulation.calibrate`) on top of each method."""
     folded_over = (*FOLDED_STATES,)
     over_and_crumbled = (*FOLDED_STATES, "crumbled")
     runs = [
@@ -150,11 +153,26 @@ def default_runs(network: bool, classification_error: float = 0.2) -> list[RunSp
                 states=over_and_crumbled),
     ]  # fmt: skip
     if network:
-        runs += [RunSpec("network, paper, flap over", "network", dict(PAPER), classification=True, flap="over",
-                         states=over_and_crumbled),
-                 RunSpec("network, ours, flap over", "network", dict(OURS), classification=True, flap="over",
+        limits = dict(network_policy or {})
+        runs += [RunSpec("network, paper, flap over", "network", {**PAPER, **limits}, classification=True,
+                         flap="over", states=over_and_crumbled),
+                 RunSpec("network, ours, flap over", "network", {**OURS, **limits}, classification=True, flap="over",
                          states=over_and_crumbled)]  # fmt: skip
     return runs
+
+
+def network_overrides(path: str | Path) -> dict[str, Any]:
+    """The ``policy`` overrides of a network config file (validated against :class:`StretchConfig`).
+
+    Raises:
+        ValueError: for a file without a ``policy`` mapping or with an unknown key.
+    """
+    raw = yaml.safe_load(Path(path).read_text()) or {}
+    pol = raw.get("policy") if isinstance(raw, dict) else None
+    if not isinstance(pol, dict) or set(raw) - {"policy"}:
+        raise ValueError(f"{path}: expected a mapping with only 'policy' (the network's policy overrides)")
+    load_config(policy=pol)  # validates the keys and values
+    return dict(pol)
 
 
 def run_grid(
@@ -303,6 +321,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--runs", nargs="+", default=None, help="row names to run (default: all)")
     p.add_argument("--classification-error", type=float, default=0.2)
     p.add_argument("--config", type=Path, default=None)
+    p.add_argument("--network-config", type=Path, default=None,
+                   help="YAML {policy: {...}} for the network's rows only: its certainty limits "
+                        "(python -m cml.robot.manipulation.calibrate writes one)")
     p.add_argument("--spacing", type=float, default=0.05, help="garment mesh spacing, metres")
     p.add_argument("--quiet", action="store_true")
     args = p.parse_args(argv)
@@ -311,7 +332,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         t0 = time.perf_counter()
         config, oracle = load_config(args.config)
         templates = load_templates()
-        runs = default_runs(args.onnx is not None, args.classification_error)
+        network_policy = None
+        if args.network_config is not None:
+            network_policy = network_overrides(args.network_config)
+        runs = default_runs(args.onnx is not None, args.classification_error, network_policy)
         if args.runs:
             runs = [r for r in runs if r.name in args.runs]
         grid = {s: tuple(g for g in GRID[s] if g in args.garments) for s in args.states}

@@ -30,6 +30,23 @@ from cml.robot.sim.scene import (
 )
 from cml.robot.sim.states import GEOMETRIC_STATES, INITIAL_STATES, LAYER_M, geometric_state
 
+#: Straight segments of an arc carry (:meth:`GarmentWorld.pick_place` with ``arc=True``).
+ARC_POINTS = 12
+
+
+def carry_path(start_xyz: np.ndarray, end_xyz: np.ndarray, lift_m: float, arc: bool = False) -> np.ndarray:
+    """(N, 3) waypoints of a pick-and-place carry from ``start_xyz`` to ``end_xyz``: a box (straight up to
+    ``lift_m`` above the higher end, across, down) or an arc (a half-ellipse in the vertical plane through both ends,
+    ``lift_m`` above their midpoint at the top, :data:`ARC_POINTS` segments; with ``lift_m`` half the distance it is
+    a semicircle, every point as far from the midpoint as the ends are)."""
+    start, end = np.asarray(start_xyz, np.float64), np.asarray(end_xyz, np.float64)
+    if arc:
+        theta = np.linspace(0.0, np.pi, ARC_POINTS + 1)[:, None]
+        mid, half = 0.5 * (start + end), 0.5 * (start - end)
+        return mid + half * np.cos(theta) + np.array([0.0, 0.0, float(lift_m)]) * np.sin(theta)
+    carry_z = max(start[2], end[2]) + float(lift_m)
+    return np.array([start, (start[0], start[1], carry_z), (end[0], end[1], carry_z), end])
+
 
 class GraspError(WorkspaceError):
     """No cloth under the commanded pick point; nothing moved."""
@@ -216,8 +233,14 @@ class GarmentWorld:
         layer = near[v[near, 2] >= top - 0.5 * LAYER_M]
         return int(layer[np.argmin(dxy[layer])])
 
-    def pick_place(self, pick_xyz: np.ndarray, place_xyz: np.ndarray, lift_m: float = 0.1) -> None:
+    def pick_place(self, pick_xyz: np.ndarray, place_xyz: np.ndarray, lift_m: float = 0.1, arc: bool = False) -> None:
         """Grasp the top layer at ``pick_xyz``, lift by ``lift_m``, carry, lay down at ``place_xyz``, release.
+
+        ``arc=False`` flies up, across and down (a box); ``arc=True`` swings the grasped point along a half-ellipse
+        in the vertical plane through pick and place, ``lift_m`` high at the middle, as a person flips a flap over
+        its fold line: the fold line of a flap lies halfway between its landmark and the landmark's target, and on
+        the arc the grasped point keeps its distance from it (a box path first lifts the point straight up, which
+        stretches the flap over the fold and drags the garment along).
 
         The command passes :meth:`Workspace.check_pick_place`, the grasp check and :meth:`Workspace.check_path` of
         the path the gripper will fly from the grasped vertex before the simulator moves.
@@ -234,18 +257,13 @@ class GarmentWorld:
         # The gripper closes on the vertex where it is, which may lie above pick_xyz (a fold, a hanging garment):
         # the path actually flown is checked too, still before anything moves.
         start = np.array(self.data.flexvert_xpos[vertex])
-        carry_z = max(start[2], place[2]) + float(lift_m)
-        path = self.workspace.check_path(
-            "pick_place path",
-            [start, (start[0], start[1], carry_z), (place[0], place[1], carry_z),
-             (place[0], place[1], max(place[2], self._rest_z))],
-            self.speed_mps,
-        )  # fmt: skip
+        end = np.array([place[0], place[1], max(place[2], self._rest_z)])
+        path = self.workspace.check_path("pick_place path", carry_path(start, end, lift_m, arc), self.speed_mps)
         self.release()
         self.grasp(0, vertex)
-        steps = self._move_grippers({0: path[1]}, self.speed_mps, dwell_s=0.0)
-        steps += self._move_grippers({0: path[2]}, self.speed_mps, dwell_s=0.0)
-        steps += self._move_grippers({0: path[3]}, self.speed_mps)
+        steps = 0
+        for i, waypoint in enumerate(path[1:], start=1):
+            steps += self._move_grippers({0: waypoint}, self.speed_mps, dwell_s=0.1 if i == len(path) - 1 else 0.0)
         self.release(0)
         settle = int(round(0.1 / self.physics.timestep_s))
         self.step(settle)
