@@ -97,7 +97,7 @@ def watershed_markers(gray: np.ndarray, garment: np.ndarray, config: FoldConfig)
             continue
         lut = np.zeros(n, np.int32)
         lut[big] = np.arange(next_label, next_label + len(big), dtype=np.int32)
-        mapped = lut[lab]
+        mapped = lut[np.asarray(lab, np.intp)]
         markers = np.where(mapped > 0, mapped, markers)
         next_label += len(big)
     markers[outside] = 1

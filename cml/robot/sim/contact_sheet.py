@@ -120,13 +120,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--beside-real", metavar="SYNTH_DIR", default=None,
                     help="a cml-synth --mode realistic folder: draw its samples beside the real images instead")
     a = ap.parse_args(argv)
+    tile = a.tile or ((240, 180) if a.beside_real else (256, 192))
+    tile_px = (int(tile[0]), int(tile[1]))
     if a.beside_real:
         try:
-            sheet = render_realism_sheet(Path(a.beside_real), shared_data_root(), tile_px=tuple(a.tile or (240, 180)))
+            sheet = render_realism_sheet(Path(a.beside_real), shared_data_root(), tile_px=tile_px)
         except FileNotFoundError as e:
             ap.error(str(e))
     else:
-        sheet = render_sheet(tuple(a.tile or (256, 192)))
+        sheet = render_sheet(tile_px)
     png = a.out.lower().endswith(".png")
     params = [int(cv2.IMWRITE_PNG_COMPRESSION), 9] if png else [int(cv2.IMWRITE_JPEG_QUALITY), 90]
     if not cv2.imwrite(a.out, sheet, params):
