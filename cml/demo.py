@@ -5,7 +5,7 @@ Every number in the report comes from this run:
 1. ``cml-synth`` renders the embedded default data set (geometric folds of the simulator's garments, no download).
 2. A contact sheet shows the augmentation (rotation + elastic warp) with the landmarks carried through.
 3. Loader-only and training-step throughput are measured for the CPU-size network (and the paper network).
-4. The CPU-size network trains for a bounded wall time (both stages: landmarks, then whole).
+4. The CPU-size network trains for a bounded wall time (its configured stages: landmarks, then all).
 5. The best checkpoint is evaluated on the held-out synthetic test split and on the shared real samples
    (In-Lab, CTU) when ``../shared/datasets`` is present.
 6. The model is exported to ONNX and onnxruntime's outputs are compared with PyTorch's.

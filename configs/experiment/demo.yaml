@@ -3,6 +3,10 @@
 # A CPU demo has minutes, not the paper's 50 epochs over 200k images, so it departs from the paper's recipe where
 # measured to matter (150 s runs of the landmark stage, val NE: lr 2e-4 no augmentation 0.56 -> lr 1e-3 0.32;
 # with the paper's +-180 deg rotation 0.56 (no progress yet); +-30 deg 0.35): lr 1e-3 and rotations within +-30 deg.
+# Second stage `all` instead of the paper's `whole`: `whole` freezes the landmark branch and moves the backbone by the
+# category loss alone, and in the first long CPU run it cost landmark accuracy (validation NE 0.168 -> 0.203, issue
+# 10's note of 2026-12-15); `all` trains the category head with the landmark loss still on (commit f7b11f3), as the
+# shipped model's run did.
 defaults:
   - override /model: small
   - override /data: synthetic
@@ -16,8 +20,8 @@ optim:
 train:
   batch_size: 16
   num_workers: 1
-  stages: [landmarks, whole]
-  stage_epochs: {landmarks: 24, whole: 10}
+  stages: [landmarks, all]
+  stage_epochs: {landmarks: 24, all: 10}
   early_stopping_patience: 8
   max_time_s: 660           # safety cap on the whole training
   log_every_steps: 5
