@@ -86,14 +86,20 @@ def main() -> None:
     rows.append(["batch detector, per sample (ConfidenceBand.z_scores)", f"{batch_ms:.5f}", "1 × batch",
                  f"{batch_ms / CONTROL_PERIOD_MS:.5f}"])  # fmt: skip
     try:
-        from cml.classic.arm_dressing.speech import Recognizer, Voice
+        from cml.classic.arm_dressing.speech import Recognizer, SpeechConfig, Voice
 
-        voice, rec = Voice(), Recognizer()
+        voice = Voice()
         pcm = voice.synthesize("forward", 160)
-        rec.recognize(pcm)
-        rec_ms = float(np.median(timed(lambda: rec.recognize(pcm), max(3, args.repeats // 4))))
-        rows.append([f"recognize one word ({len(pcm) / 16000:.2f} s of audio)", f"{rec_ms:.1f}",
-                     f"{rec_ms / plan_ms:.0f} × plan", f"{rec_ms / CONTROL_PERIOD_MS:.1f}"])  # fmt: skip
+        closed_ms = 0.0
+        for label, config in (("three decoders, no open vocabulary", SpeechConfig(open_vocabulary=False)),
+                              ("all four decoders, as used", SpeechConfig())):  # fmt: skip
+            rec = Recognizer(config)
+            rec.recognize(pcm)
+            rec_ms = float(np.median(timed(lambda rec=rec: rec.recognize(pcm), max(3, args.repeats // 4))))
+            closed_ms = closed_ms or rec_ms
+            rows.append([f"recognize one word ({len(pcm) / 16000:.2f} s of audio; {label})", f"{rec_ms:.1f}",
+                         f"{rec_ms / plan_ms:.0f} × plan, {rec_ms / closed_ms:.1f} × three decoders",
+                         f"{rec_ms / CONTROL_PERIOD_MS:.1f}"])  # fmt: skip
     except Exception as e:  # noqa: BLE001 - the speech packages may be missing; the rest still stands
         print(f"speech not timed: {e}")
     table = markdown_table(["what", "median ms", "ratio", "of a 10 ms control period"], rows,

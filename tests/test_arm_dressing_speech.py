@@ -3,7 +3,10 @@ refused and never move the arm.
 
 Out-of-vocabulary rejection is measured on :data:`~cml.classic.arm_dressing.speech.HELD_OUT_WORDS` (48 words, 96
 utterances at two rates: near-homophones of every command and unrelated words), which share no word with the
-recognizer's filler list or the words its settings were chosen on."""
+recognizer's filler list or the words its settings were chosen on; the refusal tests on near-homophones of the
+tuning kind use :data:`~cml.classic.arm_dressing.speech.TUNING_WORDS` and fillers. The second held-out set
+(:data:`~cml.classic.arm_dressing.speech.NEIGHBOUR_WORDS`) is only checked to be the mechanical draw it claims to be:
+its rejection figure is measured once, by ``cml-eval-arm-dressing``."""
 
 from __future__ import annotations
 
@@ -24,10 +27,16 @@ if shutil.which("espeak-ng") is None:
 from cml.classic.arm_dressing.speech import (  # noqa: E402
     FILLER_WORDS,
     HELD_OUT_WORDS,
+    NEIGHBOUR_WORDS,
+    TUNING_WORDS,
     Recognizer,
     Refusal,
     Voice,
+    homophones,
     microphone,
+    neighbour_held_out,
+    phone_edits,
+    pronunciations,
 )
 
 RATES_WPM = (140, 190)
@@ -80,6 +89,49 @@ def test_held_out_unknown_words_are_refused(recognizer: Recognizer, voice: Voice
     # speech_check (20 of 20 unrelated, 55 of 76 near-homophones), the phone-loop ratio alone 65 of 96; the
     # near-homophones still taken for a command are listed in docs/arm_dressing.md.
     assert 1 - len(accepted) / len(trials) >= 0.75, accepted
+
+
+def test_near_homophones_of_the_tuning_kind_are_refused(recognizer: Recognizer, voice: Voice) -> None:
+    # Words the grammar alone takes for a command ("low", "hello" -> up/left/no, "lift" -> left, "for" -> forward).
+    rng = np.random.default_rng(11)
+    for word in ("low", "hello", "lift", "for"):
+        assert word in TUNING_WORDS or word in FILLER_WORDS
+        for rate in RATES_WPM:
+            h = recognizer.analyse(microphone(voice.synthesize(word, rate), SNR_DB, rng))
+            assert h.word is not None and not h.accepted, (word, rate, h)
+            with pytest.raises(Refusal):
+                recognizer.recognize(microphone(voice.synthesize(word, rate), SNR_DB, rng))
+            if word == "for":  # passes the ratio and the garbage grammar; the open vocabulary hears another word
+                assert "open" in h.refused_by, h
+
+
+def test_homophones_are_decided_by_the_dictionarys_phone_strings(recognizer: Recognizer) -> None:
+    assert {w for w, c in recognizer.homophones.items() if c == "right"} >= {"write", "rite", "wright"}
+    assert recognizer.homophones["know"] == "no" and recognizer.homophones["foreword"] == "forward"
+    assert "ride" not in recognizer.homophones and "now" not in recognizer.homophones
+    # The open-vocabulary answer counts for a command only as that one word or one pronounced exactly like it.
+    assert recognizer.same_word("write", "right") and recognizer.same_word("right", "right")
+    for heard in ("ride", "rice", "back ward", "right right", None, ""):
+        assert not recognizer.same_word(heard, "right" if heard != "back ward" else "backward")
+    assert homophones(("up",), {"up": ("AH P",), "upp": ("AH P",), "pup": ("P AH P",)}) == {"upp": "up"}
+
+
+def test_phone_edits() -> None:
+    assert phone_edits("R AY T".split(), "R AY D".split()) == 1
+    assert phone_edits("AH P".split(), "P AH P".split()) == 1
+    assert phone_edits("L EH F T".split(), "L IH F".split()) == 2
+    assert phone_edits([], "N OW".split()) == 2
+
+
+@pytest.mark.slow
+def test_the_second_held_out_set_is_the_mechanical_draw() -> None:
+    prons = pronunciations()
+    assert neighbour_held_out(prons=prons) == NEIGHBOUR_WORDS
+    other = set(FILLER_WORDS) | set(TUNING_WORDS) | {w for ws in HELD_OUT_WORDS.values() for w in ws}
+    for command, words in NEIGHBOUR_WORDS.items():
+        for w in words:
+            assert w not in other and w not in VOCABULARY and w not in homophones(VOCABULARY, prons)
+            assert min(phone_edits(p.split(), q.split()) for p in prons[w] for q in prons[command]) == 1
 
 
 def test_noise_and_silence_are_refused(recognizer: Recognizer) -> None:

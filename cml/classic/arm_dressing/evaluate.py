@@ -14,8 +14,11 @@ the line of their true hand (the part across the hand; along it does not matter)
 the word of the largest component while it exceeds half a step
 (:data:`USER_TOLERANCE_M`, at most :data:`MAX_WORDS` words, then "yes"); each word is spoken by espeak-ng, heard
 through :func:`~.speech.microphone` noise and recognized by pocketsphinx, and the *recognized* word (or nothing, on
-a refusal) is what the robot acts on. Dressing time is simulated motion time plus the spoken words' durations and
-the 0.03 m correction moves at :data:`CORRECTION_SPEED_MPS`.
+a refusal) is what the robot acts on: a motion word is asked back ("up?", :func:`~.hri.ask`), the user answers
+"yes" when the question is the word they said and "no" otherwise (spoken and recognized the same way), and the
+robot moves only on a recognized "yes" (:func:`~.hri.confirmed_correction`). Dressing time is simulated motion
+time plus the spoken words', questions' and answers' durations and the 0.03 m correction moves at
+:data:`CORRECTION_SPEED_MPS`.
 
 **Arm moved**: the user bends the elbow 20 degrees once the opening has passed the wrist; the robot either carries
 on with its plan or stops when motion capture shows the new arm and re-plans from where the opening is.
@@ -46,7 +49,7 @@ from typing import Any
 import numpy as np
 
 from cml.classic.arm_dressing.detectors import BandDetector, ConfidenceBand, first_alarm
-from cml.classic.arm_dressing.hri import MOTION_WORDS, STEP_M, UserFrame, correction
+from cml.classic.arm_dressing.hri import MOTION_WORDS, STEP_M, UserFrame, ask, confirmed_correction
 from cml.classic.arm_dressing.planner import Plan, PlanError, PlannerConfig, plan_dressing
 from cml.classic.arm_dressing.replan import (
     SNAG_OFFSETS,
@@ -145,10 +148,12 @@ class Speech:
 
 def user_corrections(setup: Setup, truth: dict[str, np.ndarray], est: dict[str, np.ndarray], speech: Speech,
                      rng: np.random.Generator) -> tuple[np.ndarray, float, list[dict[str, Any]]]:  # fmt: skip
-    """The simulated user's voice corrections before the motion.
+    """The simulated user's voice corrections before the motion, each asked back by the robot.
 
     Returns:
-        ``(correction (3,), seconds spent, one record per utterance: said, heard)``.
+        ``(correction (3,), seconds spent, one record per correction: said, heard, and when a motion word was
+        heard the robot's question, the user's answer, what the robot heard of it and whether it moved; then the
+        closing "yes")``.
     """
     from cml.classic.arm_dressing.speech import SAMPLE_RATE_HZ, Refusal, microphone
 
@@ -158,7 +163,8 @@ def user_corrections(setup: Setup, truth: dict[str, np.ndarray], est: dict[str, 
     seconds = 0.0
     log: list[dict[str, Any]] = []
 
-    def say(word: str) -> str | None:
+    def say(word: str) -> tuple[str | None, float]:
+        """The user says ``word``: what the robot recognized (None: refused) and the utterance's seconds."""
         nonlocal seconds
         pcm = microphone(speech.voice.synthesize(word, int(rng.integers(140, 191))), MIC_SNR_DB, rng)
         seconds += len(pcm) / SAMPLE_RATE_HZ
@@ -166,8 +172,7 @@ def user_corrections(setup: Setup, truth: dict[str, np.ndarray], est: dict[str, 
             heard: str | None = speech.recognizer.recognize(pcm).word
         except Refusal:
             heard = None
-        log.append({"said": word, "heard": heard})
-        return heard
+        return heard, len(pcm) / SAMPLE_RATE_HZ
 
     for _ in range(MAX_WORDS):
         plan = plan_dressing(est, setup.planner, corr)
@@ -179,12 +184,30 @@ def user_corrections(setup: Setup, truth: dict[str, np.ndarray], est: dict[str, 
         if abs(comps[axis]) <= USER_TOLERANCE_M:
             break
         word = axis if comps[axis] > 0 else {"forward": "backward", "left": "right", "up": "down"}[axis]
-        heard = say(word)
+        heard, _ = say(word)
+        entry: dict[str, Any] = {"said": word, "heard": heard}
         if heard in MOTION_WORDS:
-            corr = corr + correction(str(heard), USER)
-            seconds += STEP_M / CORRECTION_SPEED_MPS
-    say("yes")
+            # The robot asks back; the user answers "yes" only to their own word.
+            question = ask(str(heard))
+            seconds += len(speech.voice.say(question)) / SAMPLE_RATE_HZ
+            answer = "yes" if heard == word else "no"
+            answer_heard, waited_s = say(answer)
+            step = confirmed_correction(str(heard), answer_heard, waited_s, USER)
+            moved = bool(np.any(step != 0))
+            entry.update(asked=question, answered=answer, answer_heard=answer_heard, moved=moved)
+            if moved:
+                corr = corr + step
+                seconds += STEP_M / CORRECTION_SPEED_MPS
+        log.append(entry)
+    heard, _ = say("yes")
+    log.append({"said": "yes", "heard": heard})
     return corr, seconds, log
+
+
+def _heard(entry: dict[str, Any]) -> str:
+    """One :func:`user_corrections` record in a line: the heard word, and the heard answer after a question."""
+    heard = str(entry["heard"])
+    return f"{heard}?{entry['answer_heard']}" if "asked" in entry else heard
 
 
 def _live_monitor(live: BandDetector, noise: np.ndarray) -> Any:
@@ -461,54 +484,81 @@ def arm_moved_markdown(runs: Sequence[dict[str, Any]]) -> str:
 
 # ---------------------------------------------------------------------------------------------- speech
 def speech_check(rates: Sequence[int] = (140, 190), repeats: int = 3) -> dict[str, Any]:
-    """Each vocabulary word at each rate ``repeats`` times (espeak-ng -> microphone noise -> pocketsphinx), and
-    the held-out out-of-vocabulary words (:data:`~.speech.HELD_OUT_WORDS`, once per rate) and noise that must be
-    refused."""
-    from cml.classic.arm_dressing.hri import VOCABULARY
-    from cml.classic.arm_dressing.speech import HELD_OUT_WORDS, Recognizer, Refusal, Voice, microphone
+    """Each vocabulary word at each rate ``repeats`` times (espeak-ng -> microphone noise -> pocketsphinx), the two
+    held-out out-of-vocabulary sets (:data:`~.speech.HELD_OUT_WORDS` and :data:`~.speech.NEIGHBOUR_WORDS`, once per
+    rate) and noise that must be refused; which of the recognizer's tests refuses what; and the full pipeline: every
+    utterance the recognizer took for a motion word is asked back and answered by the simulated user ("yes" to
+    their own word, "no" otherwise), and moves the arm only on a recognized "yes"."""
+    from cml.classic.arm_dressing.hri import MOTION_WORDS, VOCABULARY
+    from cml.classic.arm_dressing.speech import HELD_OUT_WORDS, NEIGHBOUR_WORDS, Hearing, Recognizer, Voice, microphone
 
     rng = np.random.default_rng(0)
     voice, rec = Voice(), Recognizer()
-    conf: dict[str, list[float]] = {"vocabulary": [], "other": []}
+    seconds: list[float] = []
 
-    def heard(pcm: np.ndarray, said: str | None = None) -> str | None:
-        word, c, _ = rec.score(pcm)
-        if said is not None and word is not None:
-            if said not in VOCABULARY:
-                conf["other"].append(c)
-            elif word == said:
-                conf["vocabulary"].append(c)
-        try:
-            return rec.recognize(pcm).word
-        except Refusal:
-            return None
+    def hear(pcm: np.ndarray) -> Hearing:
+        t0 = time.perf_counter()
+        h = rec.analyse(pcm)
+        seconds.append(time.perf_counter() - t0)
+        return h
 
+    def trial(word: str, rate: int, like: str | None = None) -> dict[str, Any]:
+        h = hear(microphone(voice.synthesize(word, rate), MIC_SNR_DB, rng))
+        return {"word": word, "like": like, "rate": rate, "heard": h.word if h.accepted else None,
+                "best": h.word, "confidence": h.confidence, "garbage": h.garbage, "open": h.open,
+                "refused_by": list(h.refused_by)}  # fmt: skip
+
+    vocab = [trial(w, r) for w in VOCABULARY for r in rates for _ in range(repeats)]
+    oov = [trial(w, r, like) for like, ws in HELD_OUT_WORDS.items() for w in ws for r in rates]
+    noise = [hear(np.clip(rng.normal(0, s, 24000), -32768, 32767).astype(np.int16)) for s in (300, 3000, 10000)]
+    new = [trial(w, r, like) for like, ws in NEIGHBOUR_WORDS.items() for w in ws for r in rates]
+    # The pipeline: the robot asks back every motion word it accepted; the user answers (own noise draws).
+    answers = np.random.default_rng(1)
+    for t in (*vocab, *oov, *new):
+        if t["heard"] in MOTION_WORDS:
+            answer = "yes" if t["heard"] == t["word"] else "no"
+            h = hear(microphone(voice.synthesize(answer, t["rate"]), MIC_SNR_DB, answers))
+            t.update(answered=answer, answer_heard=h.word if h.accepted else None)
+        t["moved"] = t["heard"] in MOTION_WORDS and t.get("answer_heard") == "yes"
     rows: list[dict[str, Any]] = []
     for w in VOCABULARY:
         for r in rates:
-            hs = [heard(microphone(voice.synthesize(w, r), MIC_SNR_DB, rng), w) for _ in range(repeats)]
-            right = len([1 for h in hs if h == w])
-            rows.append({"word": w, "rate": r, "right": right, "refused": hs.count(None),
+            hs = [t["heard"] for t in vocab if t["word"] == w and t["rate"] == r]
+            rows.append({"word": w, "rate": r, "right": hs.count(w), "refused": hs.count(None),
                          "wrong": [h for h in hs if h is not None and h != w]})  # fmt: skip
-    oov = [{"word": w, "like": like, "rate": r,
-            "heard": heard(microphone(voice.synthesize(w, r), MIC_SNR_DB, rng), w)}
-           for like, ws in HELD_OUT_WORDS.items() for w in ws for r in rates]  # fmt: skip
-    noise = [heard(np.clip(rng.normal(0, s, 24000), -32768, 32767).astype(np.int16)) for s in (300, 3000, 10000)]
     total = sum(int(x["right"]) for x in rows)
-    n = len(rows) * repeats
-    refused = len([1 for o in oov if o["heard"] is None])
-    by_rate = {r: [o for o in oov if o["rate"] == r] for r in rates}
-    return {"rates": list(rates), "repeats": repeats, "rows": rows, "accuracy": total / n, "utterances": n,
-            "oov": oov, "oov_refused": refused / len(oov), "noise_heard": noise,
-            "oov_refused_by_rate": {r: len([1 for o in os if o["heard"] is None]) / len(os)
-                                    for r, os in by_rate.items()},
-            "fillers": len(rec.fillers),
-            "threshold": rec.config.min_confidence,
-            "lowest_vocabulary_confidence": min(conf["vocabulary"], default=math.nan),
-            "highest_other_confidence": max(conf["other"], default=math.nan)}
+    by_rate = {r: sum(int(x["right"]) for x in rows if x["rate"] == r) / (len(VOCABULARY) * repeats) for r in rates}
+    conf_vocab = [t["confidence"] for t in vocab if t["best"] == t["word"]]
+    conf_other = [t["confidence"] for t in (*oov, *new) if t["best"] is not None]
+    return {"rates": list(rates), "repeats": repeats, "rows": rows, "accuracy": total / len(vocab),
+            "accuracy_by_rate": by_rate, "utterances": len(vocab), "vocabulary": vocab, "oov": oov, "neighbours": new,
+            "oov_refused": sum(t["heard"] is None for t in oov) / max(len(oov), 1),
+            "noise_heard": [h.word if h.accepted else None for h in noise],
+            "fillers": len(rec.fillers), "open_words": rec.open_words,
+            "command_bonus_log10": rec.config.command_bonus_log10, "threshold": rec.config.min_confidence,
+            "seconds_per_utterance": float(np.median(seconds)),
+            "lowest_vocabulary_confidence": min(conf_vocab, default=math.nan),
+            "highest_other_confidence": max(conf_other, default=math.nan)}  # fmt: skip
+
+
+#: The recognizer's tests as :func:`speech_markdown` names them (:data:`~.speech.LAYERS` but "quiet" and "grammar",
+#: which refuse no speech here).
+_LAYER_NAMES = {"ratio": "phone-loop ratio", "garbage": "garbage grammar", "open": "open vocabulary"}
+
+
+def speech_layers(trials: Sequence[dict[str, Any]]) -> dict[str, int]:
+    """Utterances among ``trials`` that each test refuses on its own, the three tests before the open-vocabulary
+    decoder together, the whole recognizer, and those that did not move the arm through the full pipeline."""
+    out = {k: sum(k in t["refused_by"] for t in trials) for k in _LAYER_NAMES}
+    out["three"] = sum(bool(set(t["refused_by"]) - {"open"}) for t in trials)
+    out["recognizer"] = sum(t["heard"] is None for t in trials)
+    out["pipeline"] = sum(not t["moved"] for t in trials)
+    return out
 
 
 def speech_markdown(sp: dict[str, Any]) -> str:
+    from cml.classic.arm_dressing.hri import MOTION_WORDS
+
     head = ["word", *(f"{r} wpm right / refused / wrong" for r in sp["rates"])]
     body = []
     for w in dict.fromkeys(x["word"] for x in sp["rows"]):
@@ -517,17 +567,49 @@ def speech_markdown(sp: dict[str, Any]) -> str:
             x = next(y for y in sp["rows"] if y["word"] == w and y["rate"] == r)
             cells.append(f"{x['right']} / {x['refused']} / {','.join(x['wrong']) or '-'}")
         body.append(cells)
-    oov_bad = [f"{o['word']}@{o['rate']}→{o['heard']}" for o in sp["oov"] if o["heard"] is not None]
+    groups = [("vocabulary (refused is a miss; last column: motion words that did not move as said)", sp["vocabulary"]),
+              ("old held-out, near-homophones", [t for t in sp["oov"] if t["like"]]),
+              ("old held-out, unrelated words", [t for t in sp["oov"] if not t["like"]]),
+              ("new held-out (one phone from a command)", sp["neighbours"])]  # fmt: skip
+    layer_rows = []
+    for name, ts in groups:
+        n = speech_layers(ts)
+        if ts is sp["vocabulary"]:  # the motion words: how many moved the arm their own way
+            motion = [t for t in ts if t["word"] in MOTION_WORDS]
+            moved = f"{len(motion) - sum(t['moved'] and t['heard'] == t['word'] for t in motion)} of {len(motion)}"
+        else:
+            moved = str(n["pipeline"])
+        layer_rows.append([name, str(len(ts)), *(str(n[k]) for k in _LAYER_NAMES), str(n["three"]),
+                           str(n["recognizer"]), moved])  # fmt: skip
+    layers = markdown_table(["utterances", "n", *(f"refused by the {v} alone" for v in _LAYER_NAMES.values()),
+                             "refused by the first three", "refused by the recognizer (all four)",
+                             "did not move the arm (asked back, user answers)"], layer_rows,
+                            align=["none", *["right"] * 7])  # fmt: skip
+
+    def taken(ts: Sequence[dict[str, Any]]) -> str:
+        bad = [f"{t['word']}@{t['rate']}→{t['heard']}" + (f" ({t['answered']}→{t['answer_heard']})"
+               if "answered" in t else "") for t in ts if t["heard"] is not None]  # fmt: skip
+        return ", ".join(bad) or "none"
+
+    old_three = [f"{t['word']}@{t['rate']}→{t['best']} (open: {t['open']})" for t in sp["oov"]
+                 if t["refused_by"] == ["open"]]  # fmt: skip
+    new = sp["neighbours"]
     return (markdown_table(head, body)
-            + f"\nRecognized: {sp['accuracy'] * 100:.1f} % of {sp['utterances']} utterances. Held-out "
-            f"out-of-vocabulary utterances refused: {sp['oov_refused'] * 100:.0f} % of {len(sp['oov'])} ("
-            + ", ".join(f"{v * 100:.0f} % at {r} wpm" for r, v in sp["oov_refused_by_rate"].items())
-            + f"; {sp['fillers']} filler words in the grammar)"
-            + (f" (mapped to a word: {', '.join(oov_bad)})" if oov_bad else "")
-            + f". White noise heard as: {sp['noise_heard']} (None = refused). Confidence (log-likelihood ratio per "
-            f"speech frame): lowest of a correctly heard vocabulary word {sp['lowest_vocabulary_confidence']:.2f}, "
-            f"highest of an out-of-vocabulary word {sp['highest_other_confidence']:.2f}, threshold "
-            f"{sp['threshold']:g}.\n")  # fmt: skip
+            + f"\nRecognized: {sp['accuracy'] * 100:.1f} % of {sp['utterances']} utterances ("
+            + ", ".join(f"{v * 100:.1f} % at {r} wpm" for r, v in sp["accuracy_by_rate"].items())
+            + f"). Median recognition time {sp['seconds_per_utterance']:.2f} s per utterance (all four decoders).\n\n"
+            + layers
+            + f"\n\nOld held-out (`HELD_OUT_WORDS`) utterances refused by the recognizer: "
+            f"{sum(t['heard'] is None for t in sp['oov'])} of {len(sp['oov'])}; taken for a command: "
+            f"{taken(sp['oov'])}. Refused only by the open-vocabulary decoder: {', '.join(old_three) or 'none'}. "
+            f"New held-out (`NEIGHBOUR_WORDS`, measured once): {sum(t['heard'] is None for t in new)} of {len(new)} "
+            f"refused; taken for a command: {taken(new)}. (In brackets: the simulated user's answer to the "
+            f"robot's question → what the robot heard; only a heard \"yes\" moves the arm.) "
+            f"White noise heard as: {sp['noise_heard']} (None = refused). Open vocabulary: {sp['open_words']} words, "
+            f"commands raised {sp['command_bonus_log10']:g} decades; {sp['fillers']} filler words in the garbage "
+            f"grammar. Confidence (log-likelihood ratio per speech frame): lowest of a correctly heard vocabulary "
+            f"word {sp['lowest_vocabulary_confidence']:.2f}, highest of an out-of-vocabulary word "
+            f"{sp['highest_other_confidence']:.2f}, threshold {sp['threshold']:g}.\n")  # fmt: skip
 
 
 # ------------------------------------------------------------------------------------------------ figure
@@ -652,7 +734,7 @@ def _main(argv: Sequence[str] | None) -> int:
                     records.append(r)
                     print(f"{pose.name} {jacket} seed {seed} {'HRI' if hri else '   '}: success {r['success']:.0f} "
                           f"time {r['time_s']:.1f} s attempts {r['attempts']} alarms {r['alarms']} "
-                          f"words {[w['heard'] for w in r['words']]} {r['refused'] or ''}", flush=True)  # fmt: skip
+                          f"words {[_heard(w) for w in r['words']]} {r['refused'] or ''}", flush=True)  # fmt: skip
     t_table = time.perf_counter() - t0
     rows = table1(records)
     t1_md = table1_markdown(rows)

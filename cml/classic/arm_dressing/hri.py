@@ -7,6 +7,12 @@ is then re-planned with the accumulated correction (:func:`cml.classic.arm_dress
 ``correction_m``).
 
 Any other word is refused (:class:`CommandError`); nothing moves on a word outside the vocabulary.
+
+**Asking back.** A recognized motion word is not executed at once: the robot speaks it back as a question
+(:func:`ask`, "up?") and moves only when the answer it recognizes is ``yes`` within :data:`CONFIRM_TIMEOUT_S`
+(:func:`confirmed_correction`, the one place a heard word becomes a motion). "no", a refused answer, any other word
+or no answer in time cancel it. A word misheard as a command (a near-homophone, noise) then moves the arm only if
+the user also says "yes" to the wrong echo.
 """
 
 from __future__ import annotations
@@ -18,12 +24,15 @@ import numpy as np
 
 from cml.errors import UserError
 
-__all__ = ["CONFIRM_WORDS", "MOTION_WORDS", "STEP_M", "VOCABULARY", "CommandError", "UserFrame", "correction"]
+__all__ = ["CONFIRM_TIMEOUT_S", "CONFIRM_WORDS", "MOTION_WORDS", "STEP_M", "VOCABULARY", "CommandError", "UserFrame",
+           "ask", "confirmed_correction", "correction"]
 
 STEP_M = 0.03
 MOTION_WORDS: tuple[str, ...] = ("up", "down", "left", "right", "forward", "backward")
 CONFIRM_WORDS: tuple[str, ...] = ("yes", "no")
 VOCABULARY: tuple[str, ...] = CONFIRM_WORDS + MOTION_WORDS
+#: How long the robot waits for the answer to its question, from the end of the question (seconds).
+CONFIRM_TIMEOUT_S = 5.0
 
 
 class CommandError(UserError):
@@ -69,3 +78,30 @@ def correction(word: str, frame: UserFrame, step_m: float = STEP_M) -> np.ndarra
         kind = "an answer, not a motion" if w in CONFIRM_WORDS else "not in the vocabulary"
         raise CommandError(f"{word!r} is {kind}; motion words: {', '.join(MOTION_WORDS)}")
     return step_m * frame.axis(str(w))
+
+
+def ask(word: str) -> str:
+    """What the robot says back before it moves on the motion word ``word``: the word as a question (``"up?"``).
+
+    Raises:
+        CommandError: for a word outside :data:`MOTION_WORDS` (there is nothing to confirm).
+    """
+    if word not in MOTION_WORDS:
+        raise CommandError(f"{word!r} is not a motion word; motion words: {', '.join(MOTION_WORDS)}")
+    return f"{word}?"
+
+
+def confirmed_correction(word: str, answer: str | None, waited_s: float, frame: UserFrame, step_m: float = STEP_M,
+                         timeout_s: float = CONFIRM_TIMEOUT_S) -> np.ndarray:  # fmt: skip
+    """(3,) world offset of the motion word ``word`` once the robot has asked it back (:func:`ask`): the word's
+    :func:`correction` when the recognized ``answer`` is ``"yes"`` and came within ``timeout_s`` of the question
+    (``waited_s``, to the end of the answer), else zero (``"no"``, a refusal (``None``), another word or too late
+    cancel the motion).
+
+    Raises:
+        CommandError: for a ``word`` outside :data:`MOTION_WORDS`.
+    """
+    step = correction(word, frame, step_m)
+    if answer != "yes" or not math.isfinite(waited_s) or not 0.0 <= waited_s <= timeout_s:
+        return np.zeros(3)
+    return step
