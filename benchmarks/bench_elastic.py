@@ -2,7 +2,8 @@
 
 For 224 x 224 and 640 x 480 images with 8 landmarks, prints the median time per image of
 
-(a) ours: :func:`cml.data.transforms.sample_elastic_field`, its remap maps, ``cv2.remap``, the Newton landmark
+(a) ours: :func:`cml.data.transforms.sample_elastic_field`, its remap maps, ``cv2.remap`` (through
+    :func:`cml.data.transforms.apply_maps`, which hands OpenCV the maps' two planes), the Newton landmark
     inversion and the fold check that drops a landmark a fold shows twice or mirrored (also through ``A.Compose``,
     which adds albumentations' bookkeeping), with the published parameters (nS = 3, alpha applied twice);
 (b) albumentations 2.0.8 ``ElasticTransform`` with keypoints, parameters matched as far as its API allows: the same
@@ -34,7 +35,7 @@ import albumentations as A
 import cv2
 import numpy as np
 
-from cml.data.transforms import ElasticWarp, sample_bilinear, sample_elastic_field
+from cml.data.transforms import ElasticWarp, apply_maps, sample_bilinear, sample_elastic_field
 
 # The published recipe: nS = 3 impulses of alpha * U(-1, 1), blurred, multiplied by alpha again (peak alpha^2 / (2 pi
 # sigma^2) = 15.9 px at the paper's best alpha = 100, sigma = 10).
@@ -60,7 +61,7 @@ def closed_form(centres: np.ndarray, amplitudes: np.ndarray, pts: np.ndarray) ->
 
 def ours(image: np.ndarray, lms: np.ndarray, rng: np.random.Generator, last: dict[str, object]) -> Result:
     field = sample_elastic_field(image.shape[:2], N_SAMPLES, AMPLITUDE, SIGMA, rng)
-    warped = cv2.remap(image, field.remap_maps(), None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT_101)
+    warped = apply_maps(image, field.remap_maps(), cv2.INTER_LINEAR, cv2.BORDER_REFLECT_101)
     moved, _ = field.invert(lms)
     kept = field.single_preimage(lms, moved)  # a landmark a fold shows twice or mirrored is dropped, not misplaced
     last["field"] = field
@@ -123,8 +124,10 @@ def paper(image: np.ndarray, lms: np.ndarray, rng: np.random.Generator, last: di
     kept = np.zeros(len(lms), bool)
     for pix in np.flatnonzero(np.isin(keys, wanted)):  # raster order, as the per-pixel loop would visit them
         qy, qx = divmod(int(pix), w)
-        k = table[(int(round(float(map_x[qy, qx]))), int(round(float(map_y[qy, qx]))))]
-        moved[k], kept[k] = (qx, qy), True
+        # The integer key is a prefilter only: a source outside the image can share a key with a landmark's.
+        k = table.get((int(round(float(map_x[qy, qx]))), int(round(float(map_y[qy, qx])))))
+        if k is not None:
+            moved[k], kept[k] = (qx, qy), True
     last["maps"] = np.stack([map_x, map_y], -1)
     return warped, moved, kept
 

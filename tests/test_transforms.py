@@ -14,6 +14,7 @@ from cml.data.transforms import (
     ElasticWarp,
     GaussianImpulseField,
     RandomRotate,
+    apply_maps,
     build_augment,
     perimeter_points,
     rotation_matrix,
@@ -103,6 +104,25 @@ def test_remap_maps_follow_the_closed_form(n_samples: int, alpha: float) -> None
     pts = np.stack([xx.ravel(), yy.ravel()], 1).astype(np.float64)
     exact = pts + np.concatenate([field.evaluate(chunk)[0] for chunk in np.array_split(pts, 20)])
     assert np.abs(maps[yy.ravel(), xx.ravel()] - exact).max() < 0.06
+
+
+@pytest.mark.parametrize(("shape", "n_samples"), [((224, 224), 3), ((480, 640), 3), ((100, 130), 32)])
+def test_few_impulse_maps_are_exact_at_every_pixel(shape: tuple[int, int], n_samples: int) -> None:
+    """With few impulses the maps are p + d(p) at every pixel to float32 rounding, and OpenCV warps with them
+    exactly as with the same maps stored interleaved."""
+    h, w = shape
+    field = sample_elastic_field(shape, n_samples, 1e4, 10.0, np.random.default_rng(n_samples))
+    maps = field.remap_maps()
+    assert maps.shape == (h, w, 2) and maps.dtype == np.float32
+    grid = np.stack(np.meshgrid(np.arange(w), np.arange(h)), -1).reshape(-1, 2).astype(np.float64)
+    exact = grid + np.concatenate([closed_form(field, chunk) for chunk in np.array_split(grid, 40)])
+    assert np.abs(maps.reshape(-1, 2) - exact).max() < 1e-4  # float32 spacing at 640 px is 6e-5
+    assert np.abs(maps.reshape(-1, 2) - grid).max() > 1.0  # the field does move pixels
+    image = (np.random.default_rng(0).random((h, w, 3)) * 255).astype(np.uint8)
+    interleaved = np.ascontiguousarray(maps)
+    for interpolation in (cv2.INTER_LINEAR, cv2.INTER_NEAREST):
+        expected = cv2.remap(image, interleaved, None, interpolation, borderMode=cv2.BORDER_REFLECT_101)
+        assert np.array_equal(apply_maps(image, maps, interpolation), expected)
 
 
 def test_many_impulses_on_a_large_image_use_neighbour_lists_and_stay_exact() -> None:

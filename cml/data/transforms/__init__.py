@@ -18,6 +18,7 @@ import albumentations as A
 from cml.data.transforms.elastic import (
     ElasticWarp,
     GaussianImpulseField,
+    apply_maps,
     perimeter_points,
     sample_bilinear,
     sample_elastic_field,
@@ -31,6 +32,7 @@ __all__ = [
     "GaussianImpulseField",
     "PHOTOMETRIC_KEYS",
     "RandomRotate",
+    "apply_maps",
     "build_augment",
     "build_photometric",
     "perimeter_points",

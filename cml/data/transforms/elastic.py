@@ -28,18 +28,46 @@ MAP_TOLERANCE_PX = 0.05
 #: Newton stops when ``|p + d(p) - L| < SOLVE_TOLERANCE_PX`` for every landmark.
 SOLVE_TOLERANCE_PX = 1e-4
 _MAX_NEWTON_ITERATIONS = 30
-#: Up to this many impulses the remap maps are built exactly per pixel, impulse by impulse (see ``remap_maps``).
+#: Up to this many impulses the remap maps are exact at every pixel (see ``remap_maps``).
 FEW_IMPULSES = 32
 
 
+#: OpenBLAS runs a matrix product on several threads above 2^18 multiply-adds; on a loaded machine those threads wait
+#: for a busy core (measured: 1.6 to 6 ms instead of 0.27 ms for the 640 x 480 maps), so the maps are built in row
+#: blocks below that size, each on the calling thread.
+_BLAS_SINGLE_THREAD_MACS = 1 << 18
+
+
 @lru_cache(maxsize=8)
-def _identity_grid(h: int, w: int) -> np.ndarray:
-    """(h, w, 2) float32 read-only ``(x, y)`` of every pixel: the remap map of no warp."""
-    grid = np.empty((h, w, 2), np.float32)
-    grid[..., 0] = np.arange(w, dtype=np.float32)[None, :]
-    grid[..., 1] = np.arange(h, dtype=np.float32)[:, None]
-    grid.setflags(write=False)
-    return grid
+def _identity_factors(h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
+    """Read-only float32 ``(2 h, 2)`` and ``(2, w)`` factors whose product is the identity map: ``x`` then ``y``.
+
+    ``left @ right`` is ``(2 h, w)``: the first ``h`` rows hold each pixel's ``x``, the last ``h`` its ``y``.
+    """
+    left = np.zeros((2 * h, 2), np.float32)
+    left[:h, 0] = 1.0
+    left[h:, 1] = np.arange(h, dtype=np.float32)
+    right = np.ones((2, w), np.float32)
+    right[0] = np.arange(w, dtype=np.float32)
+    left.setflags(write=False)
+    right.setflags(write=False)
+    return left, right
+
+
+@lru_cache(maxsize=16)
+def _gauss_rows(n_pixels: int, sigma: float) -> np.ndarray:
+    """Read-only ``(n_pixels, n_pixels)`` float32 view whose row ``c`` is ``exp(-(x - c)^2 / (2 sigma^2))`` at the
+    pixels ``x``: the 1-D Gaussian of an impulse at integer position ``c``, peak 1, all rows windows of one vector.
+
+    Entries below ``1e-14`` (beyond ~8 sigma) are 0: a pixel there moves by less than ``1e-14`` of the impulse's
+    peak shift, and as float32 products such entries would be denormals, which slow a matrix product 100-fold.
+    """
+    u = np.arange(1 - n_pixels, n_pixels, dtype=np.float64)
+    g = np.exp(-0.5 * (u / sigma) ** 2)
+    g[g < 1e-14] = 0.0
+    rows = np.lib.stride_tricks.sliding_window_view(g.astype(np.float32), n_pixels)[::-1]
+    rows.setflags(write=False)
+    return rows
 
 
 @lru_cache(maxsize=64)
@@ -151,13 +179,13 @@ class GaussianImpulseField:
         ``cv2.resize``, which reproduces the identity part exactly, so the cost is far below a full-image blur.
 
         With few impulses (at most :data:`FEW_IMPULSES`, e.g. the published nS = 3) and no ``step`` given, the map is
-        instead exact at every pixel: the identity grid plus each impulse's separable Gaussian added on its own
-        window of ``±8 sigma`` (beyond which an impulse moves pixels by less than ``1e-13`` of its peak shift), so
-        no bilinear error and no full-image product.
+        instead exact at every pixel, one small-rank matrix product (:meth:`_separable_maps`), so no bilinear
+        error; it comes back as an ``(h, w, 2)`` view of two contiguous planes, which :func:`apply_maps` passes to
+        ``cv2.remap`` as its two float32 maps without copying.
         """
         h, w = self.shape
         if step is None and 0 < len(self.centres) <= FEW_IMPULSES:
-            return self._windowed_maps()
+            return self._separable_maps()
         s = self.grid_step() if step is None else int(step)
         if s < 1:
             raise ValueError(f"GaussianImpulseField.remap_maps: step must be >= 1, got {step}")
@@ -182,21 +210,32 @@ class GaussianImpulseField:
         fine = cv2.resize(coarse, (nx * s, ny * s), interpolation=cv2.INTER_LINEAR)
         return fine[off_y : off_y + h, off_x : off_x + w]
 
-    def _windowed_maps(self) -> np.ndarray:
+    def _separable_maps(self) -> np.ndarray:
+        """The exact per-pixel map as one matrix product ``(2 h, N + 2) @ (N + 2, w)``, both halves at once.
+
+        Impulse ``i`` adds ``a_i G(y - c_iy) G(x - c_ix)`` to every pixel, ``G`` the 1-D Gaussian: an outer product
+        of two rows of :func:`_gauss_rows` (times ``a_i / (2 pi sigma^2)``). Stacking the N products with the two of
+        the identity map (``x = 1 * x``, ``y = y * 1``, :func:`_identity_factors`) gives map_x in the first ``h``
+        rows and map_y in the last ``h``. Returns an ``(h, w, 2)`` view of the two planes (``maps[..., 0]`` and
+        ``maps[..., 1]`` are contiguous).
+        """
         h, w = self.shape
-        maps = _identity_grid(h, w).copy()
-        r = int(math.ceil(8.0 * self.sigma))
-        norm = 1.0 / (2.0 * math.pi * self.sigma**2)
-        for (cx, cy), (ax, ay) in zip(self.centres.tolist(), self.amplitudes.tolist(), strict=True):
-            x1, x2, y1, y2 = max(cx - r, 0), min(cx + r + 1, w), max(cy - r, 0), min(cy + r + 1, h)
-            if x1 >= x2 or y1 >= y2:
-                continue
-            gx = np.exp(-0.5 * ((np.arange(x1, x2) - cx) / self.sigma) ** 2).astype(np.float32)
-            gy = np.exp(-0.5 * ((np.arange(y1, y2) - cy) / self.sigma) ** 2).astype(np.float32)
-            bump = np.multiply.outer(gy * np.float32(norm), gx)
-            maps[y1:y2, x1:x2, 0] += np.float32(ax) * bump
-            maps[y1:y2, x1:x2, 1] += np.float32(ay) * bump
-        return maps
+        n = len(self.centres)
+        id_left, id_right = _identity_factors(h, w)
+        amp = (self.amplitudes * (1.0 / (2.0 * math.pi * self.sigma**2))).astype(np.float32)
+        gy = np.take(_gauss_rows(h, self.sigma), self.centres[:, 1], axis=0).T  # (h, N)
+        left = np.empty((2 * h, n + 2), np.float32)
+        left[:, :2] = id_left
+        np.multiply(gy, amp[:, 0], out=left[:h, 2:])
+        np.multiply(gy, amp[:, 1], out=left[h:, 2:])
+        right = np.empty((n + 2, w), np.float32)
+        right[:2] = id_right
+        np.take(_gauss_rows(w, self.sigma), self.centres[:, 0], axis=0, out=right[2:])
+        planes = np.empty((2 * h, w), np.float32)
+        rows = max(1, _BLAS_SINGLE_THREAD_MACS // ((n + 2) * w))
+        for start in range(0, 2 * h, rows):
+            np.matmul(left[start : start + rows], right, out=planes[start : start + rows])
+        return planes.reshape(2, h, w).transpose(1, 2, 0)
 
     # -- inversion ----------------------------------------------------------------------------------------------
     def invert(self, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -642,7 +681,7 @@ class ElasticWarp(DualTransform):
         return perimeter_points(box_px, max(4, int(math.ceil(longest / sigma))))
 
     def _remap(self, img: np.ndarray, maps: np.ndarray, interpolation: int) -> np.ndarray:
-        return cv2.remap(img, maps, None, interpolation, borderMode=self.border_mode, borderValue=self.border_value)
+        return apply_maps(img, maps, interpolation, self.border_mode, self.border_value)
 
     def apply(self, img: np.ndarray, maps: np.ndarray, **params: Any) -> np.ndarray:
         return self._remap(img, maps, self.interpolation)
@@ -704,8 +743,26 @@ def warp_with_landmarks(
     Returns:
         ``(warped (H, W, C) same dtype, landmarks (K, 2) float64)``; rows are never dropped.
     """
-    warped = cv2.remap(image, field.remap_maps(), None, cv2.INTER_LINEAR, borderMode=border_mode)
+    warped = apply_maps(image, field.remap_maps(), cv2.INTER_LINEAR, border_mode)
     return warped, field.invert(landmarks)[0]
+
+
+def apply_maps(
+    image: np.ndarray,
+    maps: np.ndarray,
+    interpolation: int = cv2.INTER_LINEAR,
+    border_mode: int = cv2.BORDER_REFLECT_101,
+    border_value: float | tuple[float, ...] = 0.0,
+) -> np.ndarray:
+    """``cv2.remap`` of ``image`` by absolute ``maps (H, W, 2)`` float32, whichever way the two channels are stored.
+
+    Interleaved maps go in as one two-channel map; maps stored as two planes (what
+    :meth:`GaussianImpulseField.remap_maps` returns for few impulses) go in as two one-channel maps, without a copy.
+    OpenCV gives the same pixels either way.
+    """
+    if maps.strides[2] == maps.itemsize:
+        return cv2.remap(image, maps, None, interpolation, borderMode=border_mode, borderValue=border_value)
+    return cv2.remap(image, maps[..., 0], maps[..., 1], interpolation, borderMode=border_mode, borderValue=border_value)
 
 
 def sample_bilinear(maps: np.ndarray, pts: np.ndarray) -> np.ndarray:
