@@ -3,9 +3,10 @@
 For 224 x 224 and 640 x 480 images with 8 landmarks, prints the median time per image of
 
 (a) ours: :func:`cml.data.transforms.sample_elastic_field`, its remap maps, ``cv2.remap`` (through
-    :func:`cml.data.transforms.apply_maps`, which hands OpenCV the maps' two planes), the Newton landmark
-    inversion and the fold check that drops a landmark a fold shows twice or mirrored (also through ``A.Compose``,
-    which adds albumentations' bookkeeping), with the published parameters (nS = 3, alpha applied twice);
+    :func:`cml.data.transforms.apply_maps`, which hands OpenCV the maps' two planes), the Newton landmark inversion
+    and the fold check that drops a landmark a fold shows twice or mirrored (``invert_and_check``, what
+    :class:`ElasticWarp` runs; also through ``A.Compose``, which adds albumentations' bookkeeping), with the
+    published parameters (nS = 3, alpha applied twice);
 (b) albumentations 2.0.8 ``ElasticTransform`` with keypoints, parameters matched as far as its API allows: the same
     ``alpha`` and ``sigma`` with ``noise_distribution="uniform"``, i.e. the paper's recipe with an impulse at every
     pixel (it has no nS), and its default ``keypoint_remapping_method="mask"`` (its "direct" method runs a Python
@@ -62,8 +63,7 @@ def closed_form(centres: np.ndarray, amplitudes: np.ndarray, pts: np.ndarray) ->
 def ours(image: np.ndarray, lms: np.ndarray, rng: np.random.Generator, last: dict[str, object]) -> Result:
     field = sample_elastic_field(image.shape[:2], N_SAMPLES, AMPLITUDE, SIGMA, rng)
     warped = apply_maps(image, field.remap_maps(), cv2.INTER_LINEAR, cv2.BORDER_REFLECT_101)
-    moved, _ = field.invert(lms)
-    kept = field.single_preimage(lms, moved)  # a landmark a fold shows twice or mirrored is dropped, not misplaced
+    moved, kept = field.invert_and_check(lms)  # a landmark a fold shows twice or mirrored is dropped, not misplaced
     last["field"] = field
     return warped, moved, kept
 

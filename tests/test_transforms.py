@@ -229,13 +229,21 @@ def test_fold_is_solved_or_reported() -> None:
 
 
 def solution_regions(field: GaussianImpulseField, target: np.ndarray, size: int) -> int:
-    """Brute force: the number of separate places inside the image whose source is ``target``: connected regions
-    of a 0.5 px grid where ``|p + d(p) - target| < 1.5`` px whose misfit, searched again on a 0.02 px grid around
-    their best node, falls below 0.05 px (a near miss is no solution)."""
-    xs = np.arange(0.0, size - 1 + 1e-9, 0.5)
-    grid = np.stack(np.meshgrid(xs, xs), -1).reshape(-1, 2)
+    """Brute force: the number of separate places inside the image whose source is ``target``."""
+    return solutions_in_box(field, target, (0.0, 0.0), (size - 1.0, size - 1.0))
+
+
+def solutions_in_box(
+    field: GaussianImpulseField, target: np.ndarray, lo: tuple[float, float], hi: tuple[float, float]
+) -> int:
+    """Brute force: the number of separate places in the box ``lo..hi`` (x, y) whose source is ``target``: connected
+    regions of a 0.5 px grid where ``|p + d(p) - target| < 1.5`` px whose misfit, searched again on a 0.02 px grid
+    around their best node, falls below 0.05 px (a near miss is no solution)."""
+    xs = np.arange(lo[0], hi[0] + 1e-9, 0.5)
+    ys = np.arange(lo[1], hi[1] + 1e-9, 0.5)
+    grid = np.stack(np.meshgrid(xs, ys), -1).reshape(-1, 2)
     misfit = np.linalg.norm(grid + closed_form(field, grid) - target, axis=1)
-    n, labels = cv2.connectedComponents((misfit < 1.5).astype(np.uint8).reshape(len(xs), len(xs)), connectivity=8)
+    n, labels = cv2.connectedComponents((misfit < 1.5).astype(np.uint8).reshape(len(ys), len(xs)), connectivity=8)
     fine = np.stack(np.meshgrid(np.arange(-1.0, 1.0, 0.02), np.arange(-1.0, 1.0, 0.02)), -1).reshape(-1, 2)
     found = 0
     for c in range(1, n):
@@ -315,6 +323,40 @@ def test_thousand_published_warps_are_exact_and_folded_landmarks_are_dropped(siz
     assert dropped < 0.05 * 8000  # folds are local: few landmarks sit on one
 
 
+def test_one_to_one_proof_never_accepts_a_landmark_shown_twice_or_mirrored() -> None:
+    """The cheap proof behind the fold check (``one_to_one_near``) is sound: wherever it says True, a brute-force
+    search of every place a solution can be (within the largest possible shift of the landmark, image or not)
+    finds exactly one, with ``det(I + J) > 0`` there; and it does say True for most published-recipe landmarks,
+    while landmarks next to real folds, with several solutions, are left to the full check."""
+    rng = np.random.default_rng(21)
+    several = accepted = published = published_proven = 0
+    for i in range(80):
+        # The published recipe, then fields that fold often: fewer, stronger impulses, or more of them.
+        n_samples, amplitude = [(3, 1e4), (1, 3e4), (2, 2.5e4), (6, 1e4)][i % 4]
+        field = sample_elastic_field((SIZE, SIZE), n_samples, amplitude, 10.0, np.random.default_rng(100 + i))
+        # Downstream of an impulse, where a strong one folds the map (pixels there show up to three times).
+        j = rng.integers(0, n_samples, 2)
+        shift = field.amplitudes[j] / (2 * math.pi * field.sigma**2)
+        downstream = field.centres[j] + shift * rng.uniform(0.4, 1.0, (2, 1)) + rng.uniform(-3, 3, (2, 2))
+        lms = np.concatenate([rng.uniform(0, SIZE - 1, (2, 2)), downstream])
+        proven = field.one_to_one_near(lms)
+        reach = float(np.hypot(*field.amplitudes.T).sum()) / (2 * math.pi * field.sigma**2)  # max |d| anywhere
+        solved, converged = field.invert(lms)
+        for k, lm in enumerate(lms):
+            count = solutions_in_box(field, lm, tuple(lm - reach - 1), tuple(lm + reach + 1))
+            several += count > 1
+            if proven[k]:
+                accepted += 1
+                assert count == 1, (i, k)
+                assert converged[k] and field.jacobian_det(solved[k : k + 1])[0] > 0
+        if i % 4 == 0:  # the published recipe, landmarks anywhere: the proof alone settles most
+            published += 2
+            published_proven += int(proven[:2].sum())
+    assert several >= 15  # the fields do fold, so the proof is tested where it could go wrong
+    assert accepted > 150
+    assert published_proven > 0.8 * published
+
+
 def test_landmark_on_a_fold_becomes_nan_and_the_others_stay_exact() -> None:
     """One strong impulse folds the image around it: a landmark whose pixel shows three times there is dropped."""
     field = GaussianImpulseField(np.array([[100, 100]]), np.array([[30000.0, 0.0]]), 10.0, (200, 200))
@@ -325,6 +367,9 @@ def test_landmark_on_a_fold_becomes_nan_and_the_others_stay_exact() -> None:
     assert converged.all()
     single = field.single_preimage(targets, solved)
     assert single.tolist() == [False, True, True]
+    moved, checked = field.invert_and_check(targets)  # the one-pass form ElasticWarp uses agrees
+    assert checked.tolist() == single.tolist()
+    assert np.abs(moved + field.evaluate(moved)[0] - targets).max() < 1e-3
     # Brute force along y = 100: the folded target has three solutions inside the image.
     grid = np.linspace(0.0, 199.0, 200001)
     forward = grid + field.evaluate(np.stack([grid, np.full_like(grid, 100.0)], 1))[0][:, 0]

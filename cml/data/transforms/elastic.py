@@ -28,7 +28,11 @@ MAP_TOLERANCE_PX = 0.05
 #: Newton stops when ``|p + d(p) - L| < SOLVE_TOLERANCE_PX`` for every landmark.
 SOLVE_TOLERANCE_PX = 1e-4
 _MAX_NEWTON_ITERATIONS = 30
-#: Up to this many impulses the remap maps are exact at every pixel (see ``remap_maps``).
+#: Signs and offsets that turn the four Jacobian sums into the adjugate of ``I + J`` (see ``_newton_few``).
+_ADJ_SIGN = np.array([-2.0, 2.0, 2.0, -2.0])
+_ADJ_ONE = np.array([1.0, 0.0, 0.0, 1.0])
+#: Up to this many impulses the remap maps are exact at every pixel (see ``remap_maps``) and Newton solves all
+#: landmarks at once in float64 (``_newton_few``).
 FEW_IMPULSES = 32
 
 
@@ -252,8 +256,9 @@ class GaussianImpulseField:
         converged solutions the one nearest ``L`` is kept. Should both fail, Newton restarts from the best points
         of a grid search over every place a solution can be (:meth:`_search`), again keeping the converged
         solution nearest ``L``. A point that still misses the tolerance keeps its lowest-residual iterate and a
-        ``RuntimeWarning`` says so. For fields with ``|J| < 1`` everywhere (the map is then a bijection), which
-        includes the paper's parameters, the first pass converges, typically in two field evaluations.
+        ``RuntimeWarning`` says so. With few impulses (at most :data:`FEW_IMPULSES`, e.g. the published nS = 3) the
+        first pass is :meth:`_newton_few`, which solves all targets at once, typically in two field evaluations.
+        For fields with ``|J| < 1`` everywhere (the map is then a bijection) the first pass converges.
 
         Args:
             targets: (K, 2) float ``(x, y)`` input-image points (inside or outside the image).
@@ -262,19 +267,68 @@ class GaussianImpulseField:
             ``(points (K, 2) float64, converged (K,) bool)``.
         """
         lm = np.asarray(targets, np.float64).reshape(-1, 2)
-        if len(lm) == 0 or len(self.centres) == 0:
-            return lm.copy(), np.ones(len(lm), bool)
-        h, w = self.shape
-        radius = 8.0 * self.sigma
-        # Neighbour lists pay off only for many impulses spread over an image much larger than the 16 sigma window.
-        local = self._near(lm, radius) if len(self.centres) > 3000 and (2 * radius) ** 2 < 0.25 * h * w else None
-        full = self._all_impulses()
-        if local is None:
-            p, res, det, ok = self._quick_newton(lm, full)
-            if not np.all(ok):
-                p[~ok], res[~ok], det[~ok] = self._newton(lm[~ok], lm[~ok].copy(), full)
+        p, res, _ = self._solve(lm)
+        converged = res < SOLVE_TOLERANCE_PX
+        if not np.all(converged):
+            self._warn_unconverged(res)
+        return p, converged
+
+    def invert_and_check(self, targets: np.ndarray, n_checked: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`invert`, then :meth:`single_preimage` of the first ``n_checked`` targets (default all), sharing
+        the work: the residuals come from the solve, and :meth:`one_to_one_near` settles most targets without
+        evaluating the field again. The remaining targets (e.g. a bbox outline) are only inverted.
+
+        Returns:
+            ``(points (K, 2) float64, single (n_checked,) bool)``: ``single`` as :meth:`single_preimage` gives it.
+        """
+        lm = np.asarray(targets, np.float64).reshape(-1, 2)
+        n = len(lm) if n_checked is None else int(n_checked)
+        p, res, all_solved = self._solve(lm)
+        if not all_solved and not np.all(res < SOLVE_TOLERANCE_PX):
+            self._warn_unconverged(res)
+        if n == 0 or len(self.centres) == 0:
+            return p, np.ones(n, bool)
+        proven = self.one_to_one_near(lm[:n])
+        if all_solved:  # every solution converged: the proof alone settles the targets it covers
+            if proven.all():
+                return p, proven
+            candidates = np.ones(n, bool)
         else:
-            p, res, det = self._newton(lm, lm.copy(), local)
+            candidates = np.isfinite(p[:n]).all(axis=1) & (res[:n] < 10 * SOLVE_TOLERANCE_PX)
+        return p, self._only_preimage(lm[:n], p[:n], candidates, proven)
+
+    def _warn_unconverged(self, res: np.ndarray) -> None:
+        warnings.warn(
+            f"ElasticWarp: {int((res >= SOLVE_TOLERANCE_PX).sum())} landmark(s) did not converge (worst residual "
+            f"{float(res.max()):.3g} px, sigma={self.sigma}); kept the lowest-residual estimate",
+            RuntimeWarning,
+            stacklevel=4,
+        )
+
+    def _solve(self, lm: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
+        """:meth:`invert` without the warning: ``(points (K, 2), residual bound (K,) px, all solved at once)``; the
+        flag is True when :meth:`_newton_few` solved every target (so every residual is below the tolerance)."""
+        if len(lm) == 0 or len(self.centres) == 0:
+            return lm.copy(), np.zeros(len(lm)), True
+        if len(self.centres) <= FEW_IMPULSES:
+            p, res, det, ok = self._newton_few(lm)
+            if ok.all():
+                return p, res, True
+            full = self._all_impulses()
+            p[~ok], res[~ok], det[~ok] = self._newton(lm[~ok], lm[~ok].copy(), full)
+        else:
+            h, w = self.shape
+            radius = 8.0 * self.sigma
+            # Neighbour lists pay off only for many impulses spread over an image much larger than the 16 sigma
+            # window.
+            local = self._near(lm, radius) if len(self.centres) > 3000 and (2 * radius) ** 2 < 0.25 * h * w else None
+            full = self._all_impulses()
+            if local is None:
+                p, res, det, ok = self._quick_newton(lm, full)
+                if not np.all(ok):
+                    p[~ok], res[~ok], det[~ok] = self._newton(lm[~ok], lm[~ok].copy(), full)
+            else:
+                p, res, det = self._newton(lm, lm.copy(), local)
         retry = (res >= SOLVE_TOLERANCE_PX) | (det <= 0) | (np.abs(p - lm).max(axis=1) > 2 * self.sigma)
         if np.any(retry):
             which = np.flatnonzero(retry)
@@ -289,15 +343,7 @@ class GaussianImpulseField:
             res[which] = np.where(take2, res2, res1)
         for i in np.flatnonzero(res >= SOLVE_TOLERANCE_PX):
             p[i], res[i] = self._search(lm[i], p[i], res[i])
-        converged = res < SOLVE_TOLERANCE_PX
-        if not np.all(converged):
-            warnings.warn(
-                f"ElasticWarp: {int((~converged).sum())} landmark(s) did not converge (worst residual "
-                f"{float(res.max()):.3g} px, sigma={self.sigma}); kept the lowest-residual estimate",
-                RuntimeWarning,
-                stacklevel=3,
-            )
-        return p, converged
+        return p, res, False
 
     def jacobian_det(self, points: np.ndarray) -> np.ndarray:
         """(K,) ``det(I + J)`` of the map ``p -> p + d(p)`` at ``points (K, 2)``; <= 0 means folded there."""
@@ -344,30 +390,83 @@ class GaussianImpulseField:
         """(K,) bool: ``solved[k]`` (from :meth:`invert`) is the only solution of ``p + d(p) = targets[k]`` inside
         the image and the map is not mirrored there, i.e. the landmark shows exactly once, the right way round.
 
-        False also where :meth:`invert` did not converge. Another solution ``q`` lies within ``|d(p)| + |d(q)|`` of
-        ``p``; if no :meth:`fold_nodes` node is that close, the map is one-to-one on that disc and ``p`` is unique.
+        False also where :meth:`invert` did not converge. Most targets are settled by the proof of
+        :meth:`one_to_one_near`. For the others: another solution ``q`` lies within ``|d(p)| + |d(q)|`` of ``p``;
+        if no :meth:`fold_nodes` node is that close, the map is one-to-one on that disc and ``p`` is unique.
         Otherwise every solution is searched for (a grid over the reachable disc, then Newton).
         """
         lm = np.asarray(targets, np.float64).reshape(-1, 2)
         p = np.asarray(solved, np.float64).reshape(-1, 2)
         if len(lm) == 0 or len(self.centres) == 0:
             return np.ones(len(lm), bool)
-        d, jac = self.evaluate(p)
+        d, _ = self.evaluate(p)
+        candidates = np.isfinite(p).all(axis=1) & (np.hypot(*(p + d - lm).T) < 10 * SOLVE_TOLERANCE_PX)
+        return self._only_preimage(lm, p, candidates)
+
+    def one_to_one_near(self, targets: np.ndarray) -> np.ndarray:
+        """(K,) bool, a proof where True: ``p + d(p) = L`` has exactly one solution in the whole plane, and the map
+        is not mirrored there (``det(I + J) > 0``). Cheap: a few (K, N) array operations, no grid.
+
+        Every solution ``q`` lies in the disc of radius ``R`` about ``L``, because ``|q - L| = |d(q)|``, for any
+        ``R`` at least the largest ``|d|`` on that disc. ``R_0 = sum_i |a_i| G(0)`` bounds ``|d|`` everywhere, and
+        ``R_{j+1} = sum_i |a_i| G(max(0, |L - c_i| - R_j))`` bounds it on the disc of radius ``R_j``, so each
+        ``R_j`` is valid (``G`` the unit-integral Gaussian, a function of the distance here). On the disc the
+        symmetric part of ``I + J`` has its smallest eigenvalue at least ``1 - sum_i |a_i| max |grad G(p - c_i)|``
+        (Weyl; ``J = sum_i a_i grad G_i^T``), and ``|grad G(u)| = |u| exp(-|u|^2 / (2 sigma^2)) / (2 pi sigma^4)``
+        rises up to ``|u| = sigma`` and falls after, so its largest value over the ring of radii ``|L - c_i| -+ R``
+        is at the radius nearest ``sigma``. If that eigenvalue bound is positive, ``(q - p) . (f(q) - f(p)) > 0``
+        for any two points of the disc (integrate along the segment), so ``f(p) = p + d(p)`` is one-to-one there,
+        and ``det(I + J) > 0``. A False proves nothing: :meth:`single_preimage` then looks further.
+        """
+        lm = np.asarray(targets, np.float64).reshape(-1, 2)
+        if len(self.centres) == 0:
+            return np.ones(len(lm), bool)
+        sigma = self.sigma
+        a2 = self.amplitudes * self.amplitudes
+        peak = np.sqrt(a2[:, 0] + a2[:, 1]) * (1.0 / (2.0 * math.pi * sigma**2))  # (N,) |a_i| G(0)
+        u = lm[:, :, None] - self.centres.T  # (K, 2, N)
+        u *= u
+        dist = np.sqrt(u[:, 0] + u[:, 1])  # (K, N) |L - c_i|
+        scale = -0.5 / sigma**2
+        reach = np.full((len(lm), 1), float(peak.sum()))
+        for _ in range(3):
+            near = np.maximum(dist - reach, 0.0)
+            near *= near
+            near *= scale
+            np.exp(near, out=near)
+            near *= peak
+            reach = near.sum(axis=1, keepdims=True)
+        reach += 0.01  # holds the solver's estimate, within SOLVE_TOLERANCE_PX of the solution, too
+        r = np.minimum(np.maximum(dist - reach, sigma), dist + reach)
+        slope = r * np.exp(r * r * scale)
+        slope *= peak
+        return slope.sum(axis=1) < sigma**2  # sum_i |a_i| max |grad G| < 1
+
+    def _only_preimage(
+        self, lm: np.ndarray, p: np.ndarray, candidates: np.ndarray, proven: np.ndarray | None = None
+    ) -> np.ndarray:
+        """:meth:`single_preimage` for converged solutions ``p`` (``candidates`` marks those; the rest are False);
+        ``proven`` is :meth:`one_to_one_near` of ``lm`` where already known."""
+        single = candidates & (self.one_to_one_near(lm) if proven is None else proven)
+        todo = np.flatnonzero(candidates & ~single)
+        if len(todo) == 0:
+            return single
+        d, jac = self.evaluate(p[todo])
         det = (1.0 + jac[:, 0, 0]) * (1.0 + jac[:, 1, 1]) - jac[:, 0, 1] * jac[:, 1, 0]
-        ok = np.isfinite(p).all(axis=1) & (np.hypot(*(p + d - lm).T) < 10 * SOLVE_TOLERANCE_PX) & (det > 0)
+        single[todo] = det > 0
         nodes, d_max = self.fold_nodes()
         if len(nodes) == 0:
-            return ok
+            return single
         h, w = self.shape
         radius = np.hypot(d[:, 0], d[:, 1]) + d_max + self.sigma
-        for k in np.flatnonzero(ok):
-            if np.min(np.hypot(*(nodes - p[k]).T)) > radius[k]:
+        for k, rad in zip(todo[det > 0].tolist(), radius[det > 0].tolist(), strict=True):
+            if np.min(np.hypot(*(nodes - p[k]).T)) > rad:
                 continue
             others = self._all_solutions(lm[k])
             inside = (others >= 0).all(axis=1) & (others[:, 0] <= w - 1) & (others[:, 1] <= h - 1)
             far = np.linalg.norm(others - p[k], axis=1) > 0.5
-            ok[k] = not np.any(inside & far)
-        return ok
+            single[k] = not np.any(inside & far)
+        return single
 
     def _all_solutions(self, target: np.ndarray) -> np.ndarray:
         """(M, 2) distinct converged solutions of ``p + d(p) = target`` (Newton from a grid's low-misfit points)."""
@@ -414,6 +513,64 @@ class GaussianImpulseField:
             return cand[best], float(cand_res[best])
         best = int(np.argmin(cand_res))
         return (cand[best], float(cand_res[best])) if cand_res[best] < res else (p, res)
+
+    def _newton_few(
+        self, lm: np.ndarray, evaluations: int = 6
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The common case for few impulses (at most :data:`FEW_IMPULSES`): plain Newton from ``p = L`` for all
+        targets at once, in float64, with the closed-form Jacobian and the 2 x 2 systems solved in closed form.
+
+        Positions are scaled by ``k = 1 / (sqrt(2) sigma)``, so each impulse weighs ``G = exp(-|v|^2)`` with ``v``
+        the scaled offset. A step ``delta`` certifies its result: the residual after it is at most ``B |delta|^2``
+        (:meth:`_hessian_bound`), so the loop ends, without evaluating the field again, once that bound is below
+        :data:`SOLVE_TOLERANCE_PX` for every target. A target counts as solved when its bound is below the
+        tolerance, ``det(I + J) > 1e-3`` at every evaluation and it moved at most ``2 sigma`` (as in
+        :meth:`_quick_newton`); the rest go to the careful path of :meth:`invert`. Only elementwise operations and
+        sums over the N impulses, none of which can overflow while ``det > 1e-3``: on a machine shared with other
+        work the first call of each further kind of numpy routine costs tens of microseconds.
+
+        Returns ``(p, residual bound (K,) px, det(I + J), solved (K,) bool)``.
+        """
+        k = 1.0 / (math.sqrt(2.0) * self.sigma)
+        n_pts, n_imp = len(lm), len(self.centres)
+        centres = self.centres.T * k  # (2, N)
+        amp = self.amplitudes.T * (k / (2.0 * math.pi * self.sigma**2))  # (2, N): sum_n amp G is d, scaled
+        tol = SOLVE_TOLERANCE_PX * k * k / self._hessian_bound()  # on |scaled step|^2
+        target = lm * k
+        s = target.copy()
+        res = np.full(n_pts, np.inf)
+        weights = np.empty((n_pts, 3, 1, n_imp))  # [G; G v_x; G v_y] per target and impulse
+        g, gv = weights[:, 0, 0], weights[:, 1:, 0]
+        for _ in range(evaluations):
+            v = s[:, :, None] - centres  # (K, 2, N)
+            np.multiply(v, v, out=gv)
+            np.add(gv[:, 0], gv[:, 1], out=g)
+            np.multiply(g, -1.0, out=g)
+            np.exp(g, out=g)
+            np.multiply(g[:, None], v, out=gv)
+            # f: d_x, d_y, then sum G v_j a_i for (j, i) = (x, x), (x, y), (y, x), (y, y); J_ij = -2 sum G v_j a_i
+            f = (weights * amp).sum(axis=3).reshape(n_pts, 6)
+            r = s - target
+            r += f[:, :2]
+            # adj(I + J) row by row: [1 - 2 f_yy, 2 f_yx; 2 f_xy, 1 - 2 f_xx] (f_ji = sum G v_j a_i)
+            adj = f[:, 5:1:-1] * _ADJ_SIGN
+            adj += _ADJ_ONE
+            det = adj[:, 0] * adj[:, 3] - adj[:, 1] * adj[:, 2]
+            if det.min() <= 1e-3:
+                break
+            prod = adj.reshape(n_pts, 2, 2) * r[:, None, :]
+            step = prod[:, :, 0] + prod[:, :, 1]
+            step /= det[:, None]
+            s -= step
+            step *= step
+            res = step[:, 0] + step[:, 1]
+            if res.max() < tol:
+                break
+        p = s / k
+        moved = p - lm
+        moved *= moved
+        ok = (res < tol) & (det > 1e-3) & (moved.max(axis=1) <= 4.0 * self.sigma**2)
+        return p, res * (SOLVE_TOLERANCE_PX / tol), det, ok
 
     def _quick_newton(
         self, lm: np.ndarray, impulses: tuple[np.ndarray, np.ndarray, np.ndarray], evaluations: int = 5
@@ -594,8 +751,9 @@ class ElasticWarp(DualTransform):
     **Folds.** Impulses of ~16 px on sigma = 10 can fold the image (``det(I + J) <= 0`` somewhere): the warped
     image then shows some input pixels twice, or mirrored. A landmark whose pixel appears more than once in the
     output image, or lands on a mirrored patch, has no single true position: its coordinates become NaN, so the
-    dataset marks it invisible (never misplaced). Where the field cannot fold (a bound on ``|J|`` proves it, or the
-    Jacobian is checked on a grid) every landmark has exactly one solution.
+    dataset marks it invisible (never misplaced). Most landmarks are settled by a short proof that the map is
+    one-to-one around them (:meth:`GaussianImpulseField.one_to_one_near`); near a possible fold the Jacobian is
+    checked on a grid and, where needed, every solution is searched for.
 
     Args:
         n_samples: nS, the number of impulses (paper code default: 3).
@@ -665,9 +823,9 @@ class ElasticWarp(DualTransform):
         scale = np.array([w, h, w, h], np.float64)
         boxes: Any = [] if bboxes is None else np.asarray(bboxes, np.float64)
         outlines = [self._outline(b[:4] * scale, sigma) for b in boxes]
-        moved = field.invert(np.concatenate([kp_xy, *outlines]))[0]
+        moved, single = field.invert_and_check(np.concatenate([kp_xy, *outlines]), len(kp_xy))
         # A landmark shown twice or mirrored by a fold has no one position: NaN, which the caller makes invisible.
-        moved[: len(kp_xy)][~field.single_preimage(kp_xy, moved[: len(kp_xy)])] = np.nan
+        moved[: len(kp_xy)][~single] = np.nan
         splits = np.cumsum([len(kp_xy)] + [len(o) for o in outlines])
         return {
             "field": field,
@@ -703,8 +861,8 @@ class ElasticWarp(DualTransform):
         if solved is not None and solved[0].shape == xy.shape and np.array_equal(solved[0], xy):
             out[:, :2] = solved[1][0]
         else:  # keypoints other than those seen when the parameters were drawn (e.g. a replay)
-            moved = field.invert(xy)[0]
-            moved[~field.single_preimage(xy, moved)] = np.nan
+            moved, single = field.invert_and_check(xy)
+            moved[~single] = np.nan
             out[:, :2] = moved
         return out
 
