@@ -82,6 +82,21 @@ def test_closed_form_field_equals_gaussian_blur_of_the_impulse_images() -> None:
     )
 
 
+def test_impulses_are_uniform_over_the_pixels_and_the_amplitude_range() -> None:
+    """The published draw: nS positions uniform over the image's pixels, amplitudes uniform in [-A, A] per axis."""
+    h, w, n, amplitude = 5, 7, 350_000, 250.0
+    field = sample_elastic_field((h, w), n, amplitude, 1.0, np.random.default_rng(3))
+    assert field.centres.dtype == np.int64 and field.amplitudes.shape == (n, 2)
+    counts = np.bincount(field.centres[:, 1] * w + field.centres[:, 0], minlength=h * w)
+    assert len(counts) == h * w  # every position inside the image
+    expected = n / (h * w)
+    assert np.abs(counts - expected).max() < 5 * math.sqrt(expected)  # every pixel equally likely
+    assert np.abs(field.amplitudes).max() <= amplitude
+    bins = np.histogram(field.amplitudes, bins=10, range=(-amplitude, amplitude))[0]
+    assert np.abs(bins - 2 * n / 10).max() < 5 * math.sqrt(2 * n / 10)
+    assert abs(float(np.corrcoef(field.amplitudes.T)[0, 1])) < 0.01  # x and y drawn independently
+
+
 def test_jacobian_matches_finite_differences() -> None:
     field = sample_elastic_field((SIZE, SIZE), 1000, 400.0, 10.0, np.random.default_rng(1))
     pts = np.random.default_rng(2).uniform(0, SIZE, (20, 2))

@@ -226,12 +226,12 @@ class GaussianImpulseField:
         h, w = self.shape
         n = len(self.centres)
         id_left, id_right = _identity_factors(h, w)
-        amp = (self.amplitudes * (1.0 / (2.0 * math.pi * self.sigma**2))).astype(np.float32)
+        amp = self.amplitudes * (1.0 / (2.0 * math.pi * self.sigma**2))
         gy = np.take(_gauss_rows(h, self.sigma), self.centres[:, 1], axis=0).T  # (h, N)
         left = np.empty((2 * h, n + 2), np.float32)
         left[:, :2] = id_left
-        np.multiply(gy, amp[:, 0], out=left[:h, 2:])
-        np.multiply(gy, amp[:, 1], out=left[h:, 2:])
+        np.multiply(gy, amp[:, 0], out=left[:h, 2:], casting="same_kind")
+        np.multiply(gy, amp[:, 1], out=left[h:, 2:], casting="same_kind")
         right = np.empty((n + 2, w), np.float32)
         right[:2] = id_right
         np.take(_gauss_rows(w, self.sigma), self.centres[:, 0], axis=0, out=right[2:])
@@ -422,25 +422,21 @@ class GaussianImpulseField:
         if len(self.centres) == 0:
             return np.ones(len(lm), bool)
         sigma = self.sigma
-        a2 = self.amplitudes * self.amplitudes
-        peak = np.sqrt(a2[:, 0] + a2[:, 1]) * (1.0 / (2.0 * math.pi * sigma**2))  # (N,) |a_i| G(0)
+        peak = np.hypot(self.amplitudes[:, 0], self.amplitudes[:, 1])[:, None] * (1.0 / (2.0 * math.pi * sigma**2))
         u = lm[:, :, None] - self.centres.T  # (K, 2, N)
         u *= u
         dist = np.sqrt(u[:, 0] + u[:, 1])  # (K, N) |L - c_i|
         scale = -0.5 / sigma**2
-        reach = np.full((len(lm), 1), float(peak.sum()))
+        reach: float | np.ndarray = float(peak.sum())  # R_0; then (K, 1)
         for _ in range(3):
             near = np.maximum(dist - reach, 0.0)
             near *= near
             near *= scale
-            np.exp(near, out=near)
-            near *= peak
-            reach = near.sum(axis=1, keepdims=True)
+            reach = np.exp(near, out=near) @ peak  # peak (N, 1): |a_i| G(0)
         reach += 0.01  # holds the solver's estimate, within SOLVE_TOLERANCE_PX of the solution, too
         r = np.minimum(np.maximum(dist - reach, sigma), dist + reach)
         slope = r * np.exp(r * r * scale)
-        slope *= peak
-        return slope.sum(axis=1) < sigma**2  # sum_i |a_i| max |grad G| < 1
+        return (slope @ peak)[:, 0] < sigma**2  # sum_i |a_i| max |grad G| < 1
 
     def _only_preimage(
         self, lm: np.ndarray, p: np.ndarray, candidates: np.ndarray, proven: np.ndarray | None = None
@@ -525,31 +521,32 @@ class GaussianImpulseField:
         (:meth:`_hessian_bound`), so the loop ends, without evaluating the field again, once that bound is below
         :data:`SOLVE_TOLERANCE_PX` for every target. A target counts as solved when its bound is below the
         tolerance, ``det(I + J) > 1e-3`` at every evaluation and it moved at most ``2 sigma`` (as in
-        :meth:`_quick_newton`); the rest go to the careful path of :meth:`invert`. Only elementwise operations and
-        sums over the N impulses, none of which can overflow while ``det > 1e-3``: on a machine shared with other
-        work the first call of each further kind of numpy routine costs tens of microseconds.
+        :meth:`_quick_newton`); the rest go to the careful path of :meth:`invert`. Nothing can overflow while
+        ``det > 1e-3`` (checked before each step), so no ``np.errstate`` is needed. The loop is written for few numpy
+        calls: on a machine shared with other work, caches are cold and each call costs microseconds.
 
         Returns ``(p, residual bound (K,) px, det(I + J), solved (K,) bool)``.
         """
         k = 1.0 / (math.sqrt(2.0) * self.sigma)
         n_pts, n_imp = len(lm), len(self.centres)
         centres = self.centres.T * k  # (2, N)
-        amp = self.amplitudes.T * (k / (2.0 * math.pi * self.sigma**2))  # (2, N): sum_n amp G is d, scaled
+        amp = self.amplitudes * (k / (2.0 * math.pi * self.sigma**2))  # (N, 2): G @ amp is d, scaled
         tol = SOLVE_TOLERANCE_PX * k * k / self._hessian_bound()  # on |scaled step|^2
         target = lm * k
         s = target.copy()
         res = np.full(n_pts, np.inf)
-        weights = np.empty((n_pts, 3, 1, n_imp))  # [G; G v_x; G v_y] per target and impulse
-        g, gv = weights[:, 0, 0], weights[:, 1:, 0]
+        weights = np.empty((n_pts, 3, n_imp))  # [G; G v_x; G v_y] per target and impulse
+        g, gv, flat = weights[:, 0], weights[:, 1:], weights.reshape(-1, n_imp)
+        converged = False
         for _ in range(evaluations):
             v = s[:, :, None] - centres  # (K, 2, N)
             np.multiply(v, v, out=gv)
             np.add(gv[:, 0], gv[:, 1], out=g)
-            np.multiply(g, -1.0, out=g)
+            np.negative(g, out=g)
             np.exp(g, out=g)
             np.multiply(g[:, None], v, out=gv)
             # f: d_x, d_y, then sum G v_j a_i for (j, i) = (x, x), (x, y), (y, x), (y, y); J_ij = -2 sum G v_j a_i
-            f = (weights * amp).sum(axis=3).reshape(n_pts, 6)
+            f = (flat @ amp).reshape(n_pts, 6)
             r = s - target
             r += f[:, :2]
             # adj(I + J) row by row: [1 - 2 f_yy, 2 f_yx; 2 f_xy, 1 - 2 f_xx] (f_ji = sum G v_j a_i)
@@ -565,11 +562,13 @@ class GaussianImpulseField:
             step *= step
             res = step[:, 0] + step[:, 1]
             if res.max() < tol:
+                converged = True
                 break
         p = s / k
-        moved = p - lm
-        moved *= moved
-        ok = (res < tol) & (det > 1e-3) & (moved.max(axis=1) <= 4.0 * self.sigma**2)
+        near = np.abs(p - lm) <= 2.0 * self.sigma
+        ok = near.all(axis=1)
+        if not converged:
+            ok &= (res < tol) & (det > 1e-3)
         return p, res * (SOLVE_TOLERANCE_PX / tol), det, ok
 
     def _quick_newton(
@@ -702,12 +701,16 @@ def sample_elastic_field(
         amplitude_px: impulse amplitude bound before smoothing.
         sigma: Gaussian width in pixels.
         rng: the numpy generator to draw from.
+
+    All four numbers of an impulse come from one ``rng.random`` call: the column is ``floor(u * w)`` for ``u``
+    uniform in ``[0, 1)`` (each of the ``w`` columns has probability ``1 / w`` to within ``2^-53``; ``u * w`` rounds
+    below ``w``), the row likewise, and the amplitude ``-A + 2 A u``, the formula of ``rng.uniform(-A, A)``. One call
+    instead of three: each costs tens of microseconds when the generator's code is not in the CPU caches.
     """
     h, w = int(shape[0]), int(shape[1])
-    centres = np.empty((n_samples, 2), np.int64)
-    centres[:, 0] = rng.integers(0, w, n_samples)
-    centres[:, 1] = rng.integers(0, h, n_samples)
-    amplitudes = rng.uniform(-amplitude_px, amplitude_px, (n_samples, 2))
+    u = rng.random((n_samples, 4))
+    centres = (u[:, :2] * (w, h)).astype(np.int64)
+    amplitudes = u[:, 2:] * (2.0 * amplitude_px) - amplitude_px
     return GaussianImpulseField(centres, amplitudes, sigma, (h, w))
 
 
