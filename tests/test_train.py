@@ -57,7 +57,8 @@ def test_every_experiment_composes(experiment: str) -> None:
     assert cfg.optim.optimizer.lr == pytest.approx(cpu_lr.get(experiment, 2e-4))
     if experiment not in cpu_lr or experiment == "demo":
         assert cfg.optim.scheduler.step_size == 5 and cfg.optim.scheduler.gamma == pytest.approx(0.8)
-    assert list(cfg.train.stages) == ["landmarks", "whole"]
+    # the paper's two stages; the demo trains its second stage on the whole loss (configs/experiment/demo.yaml)
+    assert list(cfg.train.stages) == (["landmarks", "all"] if experiment == "demo" else ["landmarks", "whole"])
     if experiment.startswith("df_"):
         assert cfg.model.name == "cml_vgg16_orn" and cfg.model.input_size == 224 and cfg.data.format == "deepfashion"
         assert cfg.train.batch_size == 32 and cfg.train.max_epochs == 50 and cfg.train.early_stopping_patience == 5
