@@ -85,9 +85,9 @@ def test_held_out_unknown_words_are_refused(recognizer: Recognizer, voice: Voice
     accepted = [t for t in trials if t[3] is not None]
     # Words that sound like no command are always refused.
     assert not [t for t in accepted if not t[0]], accepted
-    # All held-out words: at least three in four utterances refused. The filler grammar refused 75 of 96 in
-    # speech_check (20 of 20 unrelated, 55 of 76 near-homophones), the phone-loop ratio alone 65 of 96; the
-    # near-homophones still taken for a command are listed in docs/arm_dressing.md.
+    # All held-out words: at least three in four utterances refused. In speech_check the recognizer refused 84 of 96
+    # (20 of 20 unrelated, 64 of 76 near-homophones), 75 without the open-vocabulary decoder; the near-homophones
+    # still taken for a command are listed in docs/arm_dressing.md (asked back, none moved the arm).
     assert 1 - len(accepted) / len(trials) >= 0.75, accepted
 
 
