@@ -6,7 +6,8 @@
 # Second stage `all` instead of the paper's `whole`: `whole` freezes the landmark branch and moves the backbone by the
 # category loss alone, and in the first long CPU run it cost landmark accuracy (validation NE 0.168 -> 0.203, issue
 # 10's note of 2026-12-15); `all` trains the category head with the landmark loss still on (commit f7b11f3), as the
-# shipped model's run did.
+# shipped model's run did. Epochs 36 + 14 (was 24 + 10, which finished in 370 s of the 600 s cap on a free CPU, synthetic
+# test NE 0.1319 = 0.54 x the mean shape; 36 + 14: 475 s, 0.1259 = 0.51 x; both `make demo`, 2026-12-20).
 defaults:
   - override /model: small
   - override /data: synthetic
@@ -21,7 +22,7 @@ train:
   batch_size: 16
   num_workers: 1
   stages: [landmarks, all]
-  stage_epochs: {landmarks: 24, all: 10}
+  stage_epochs: {landmarks: 36, all: 14}
   early_stopping_patience: 8
   max_time_s: 660           # safety cap on the whole training
   log_every_steps: 5
