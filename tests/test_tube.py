@@ -95,7 +95,8 @@ def test_tube_held_by_its_top_rim_hangs_under_gravity() -> None:
         assert abs(abs(f[2]) - mass * 9.81) < 0.5 * mass * 9.81
         assert abs(f[2]) > np.linalg.norm(f[:2])
     # The free end falls. How far in these 0.5 s depends on the MuJoCo release: the stiff tube sagged more than 5 mm
-    # with 4.0.1 and 4.0 mm with 4.2.0 (light 11 cm, medium 5.5 cm with 4.2.0); the ordering below is the stronger check.
+    # with 4.0.1 and 4.0 mm with 4.2.0 (light 11 cm, medium 5.5 cm with 4.2.0); the ordering below is the stronger
+    # check.
     assert min(droop.values()) > 0.002
     assert droop["light"] > droop["medium"] > droop["stiff"]  # the more so the lighter and softer the cloth
 
