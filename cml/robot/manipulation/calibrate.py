@@ -30,9 +30,9 @@ from typing import Any
 import numpy as np
 
 from cml.errors import UserError, run_cli
-from cml.robot.manipulation.analysis import analyse
+from cml.robot.manipulation.analysis import OnnxPerception, analyse
 from cml.robot.manipulation.config import StretchConfig, load_config
-from cml.robot.manipulation.evaluate import FLAPS, GRID, build_world, make_perception, reset_world
+from cml.robot.manipulation.evaluate import FLAPS, GRID, build_world, reset_world
 from cml.robot.manipulation.oracle import category_name
 from cml.robot.manipulation.templates import load_templates
 from cml.robot.sim.garments import GARMENT_TYPES
@@ -47,7 +47,7 @@ def collect(onnx: str | Path, seeds: Sequence[int], config: StretchConfig, spaci
     of the truth); per observation: ``prob`` (category probability) and ``cat_right``."""
     templates = load_templates()
     u, right, prob, cat_right = [], [], [], []
-    perception = make_perception(onnx, load_config()[1], config, 0, sorted(templates))
+    perception = OnnxPerception(onnx)
     for garment in garments:
         world = build_world(garment, spacing_m)
         try:
@@ -58,13 +58,13 @@ def collect(onnx: str | Path, seeds: Sequence[int], config: StretchConfig, spaci
                     for seed in seeds:
                         reset_world(world, state, seed, flap)
                         obs = world.observe(config.camera, depth=False, mask=False)
+                        if obs.landmarks_xyz is None:
+                            raise ValueError("calibration needs an observation with ground truth (a simulator's)")
                         a = analyse(obs, perception, config)
                         truth = category_name(int(obs.meta.get("category", -1)))  # type: ignore[call-overload]
                         template = templates[truth]
                         prob.append(a.category_prob)
                         cat_right.append(a.category == truth)
-                        if obs.landmarks_xyz is None:
-                            raise ValueError("calibration needs an observation with ground truth (a simulator's)")
                         err = np.linalg.norm(a.landmarks_xy_m - obs.landmarks_xyz[:, :2], axis=1)
                         rel = template.relevant
                         u.extend(np.nan_to_num(a.uncertainty_m2[rel], nan=np.inf).tolist())
