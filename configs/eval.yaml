@@ -17,3 +17,4 @@ batch_size: 16
 gallery_size: 12
 max_skipped: 0.05         # fail (exit 2) when more than this fraction of the split could not be evaluated
 device: auto
+flip_test: null           # null: as the checkpoint (config.flip_test) or ONNX model (cml.flip_test) says; true/false

@@ -19,6 +19,9 @@ deterministic: true     # torch.use_deterministic_algorithms; bitwise-reproducib
 amp: true               # mixed precision (bf16/fp16 autocast) on GPU only; ignored on CPU
 init_checkpoint: null   # fine-tuning: start from these weights (a checkpoint .pt; not its optimizer or position)
 resume: null            # null | auto (newest loadable checkpoint under out_dir/checkpoints) | path/to/checkpoint.pt
+# Test-time flip: validation, cml-eval, the ONNX export and the robot runner average the network's outputs on a crop
+# and on its mirror image (left/right landmarks swapped back); saved with every checkpoint, so all of them follow it.
+flip_test: true
 
 train:
   batch_size: 32

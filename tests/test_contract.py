@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -19,23 +20,25 @@ from cml.train.export import export_onnx
 
 
 @pytest.mark.data
-def test_detect_on_raw_inlab_images_matches_the_pytorch_path(inlab_csv: Path, tmp_path: Path) -> None:
+@pytest.mark.parametrize("flip_test", [False, True], ids=["one-pass", "flip-test"])
+def test_detect_on_raw_inlab_images_matches_the_pytorch_path(inlab_csv: Path, tmp_path: Path, flip_test: bool) -> None:
     """On the real In-Lab images, ``OnnxLandmarkDetector.detect(image, bbox)`` and the batched PyTorch evaluation
-    of the same model give the same landmarks within 0.5 px (in the network's crop frame)."""
+    of the same model give the same landmarks within 0.5 px (in the network's crop frame), with and without the
+    test-time flip the exported model records."""
     torch.manual_seed(0)
     model = build_model("small", input_size=128).eval()
     with torch.no_grad():  # sharpen the untrained maps so their peaks are well separated
         model.landmark_branch.to_heatmaps.weight.mul_(50.0)
-    contract = Preprocess(input_size=128, heatmap_output="spatial_softmax")
+    contract = Preprocess(input_size=128, heatmap_output="spatial_softmax", flip_test=flip_test)
     path = export_onnx(model, tmp_path / "m.onnx", input_size=128, preprocess=contract)
     detector = OnnxLandmarkDetector(path)
-    assert detector.contract == contract
+    assert detector.contract == contract and detector.flip_test is flip_test
     cfg = OmegaConf.create({"model": {"input_size": 128, "heatmap_output": "spatial_softmax", "heatmap_stride": 1},
                             "data": {"sigma": 3.0, "bbox_enlarge": 1.1, "heatmap_size": None, "on_error": "raise"},
                             "seed": 0})  # fmt: skip
     ds = make_dataset(cfg, read_inlab(inlab_csv, left_right="wearer"), train=False)
-    assert ds.preprocess == contract
-    torch_pred = predict(torch_forward(model, torch.device("cpu")), make_loader(ds, 8), ds.codec)
+    assert ds.preprocess == dataclasses.replace(contract, flip_test=False)  # the crop is the same either way
+    torch_pred = predict(torch_forward(model, torch.device("cpu"), flip_test), make_loader(ds, 8), ds.codec)
     robot_pred = predict_detector(detector, ds)
     assert len(robot_pred.index) == len(torch_pred.index) == 20
     gap = np.linalg.norm(robot_pred.landmarks - torch_pred.landmarks, axis=-1)

@@ -14,10 +14,10 @@ import torch
 from torch import nn
 
 from cml.data.codec import HeatmapCodec
-from cml.data.preprocess import crop_bbox
-from cml.data.tables import CATEGORY_NAMES, LANDMARK_NAMES
+from cml.data.preprocess import crop_bbox, flip_batch, merge_flip
+from cml.data.tables import CATEGORY_NAMES, FLIP_INDICES, LANDMARK_NAMES
 from cml.models import IMAGENET_MEAN, IMAGENET_STD, LandmarkCategoryNet, build_model
-from cml.robot.perception import OnnxLandmarkDetector
+from cml.robot.perception import OnnxLandmarkDetector, softmax
 from cml.train.cli import export_main
 from cml.train.export import export_onnx
 
@@ -205,3 +205,50 @@ def test_an_unwritable_place_is_a_user_error_naming_it() -> None:
     model = build_model("small", input_size=64, width_mult=0.125).eval()
     with pytest.raises(UserError, match=r"^/proc/cml_test\.onnx: cannot write the ONNX model \("):
         export_onnx(model, "/proc/cml_test.onnx", input_size=64)
+
+
+def test_flip_merge_undoes_the_mirror() -> None:
+    """A network that is exactly mirror-equivariant gives the same maps on a crop and on its mirror image once they
+    are flipped back with the left/right landmarks swapped: the flip test then changes nothing, and the merged
+    spatial-softmax maps are logits of the mean of the two distributions."""
+    rng = np.random.default_rng(0)
+    a = {"heatmaps": rng.normal(size=(2, 8, 16, 16)).astype(np.float32) * 4, "category_logits": rng.normal(size=(2, 5))}
+    mirrored = {"heatmaps": a["heatmaps"][:, list(FLIP_INDICES), :, ::-1], "category_logits": a["category_logits"]}
+    for output in ("gaussian", "spatial_softmax"):
+        merged = merge_flip(a, mirrored, output)
+        codec = HeatmapCodec((16, 16), (16, 16), 1.0, heatmap_output=output)
+        np.testing.assert_allclose(codec.decode(merged["heatmaps"]).positions, codec.decode(a["heatmaps"]).positions,
+                                   atol=1e-4)  # fmt: skip
+        np.testing.assert_allclose(merged["category_logits"], a["category_logits"], atol=1e-6)
+    # two different maps: the merge is the mean of the two softmax distributions (in logit form)
+    b = {"heatmaps": rng.normal(size=(2, 8, 16, 16)).astype(np.float32), "category_logits": a["category_logits"]}
+    merged = merge_flip(a, b, "spatial_softmax")["heatmaps"].reshape(2, 8, -1)
+    back = b["heatmaps"][:, list(FLIP_INDICES), :, ::-1].reshape(2, 8, -1)
+    ea, eb = np.exp(a["heatmaps"].reshape(2, 8, -1)), np.exp(back)
+    expected = 0.5 * (ea / ea.sum(-1, keepdims=True) + eb / eb.sum(-1, keepdims=True))
+    np.testing.assert_allclose(np.exp(merged), expected, rtol=1e-4)
+    assert flip_batch(np.arange(6).reshape(1, 1, 1, 6))[0, 0, 0].tolist() == [5, 4, 3, 2, 1, 0]
+
+
+def test_cml_export_records_the_checkpoints_flip_test(tmp_path: Path) -> None:
+    """``cml-export`` writes the checkpoint's ``config.flip_test`` into the model (absent: off, as for checkpoints
+    made before the key), ``--no-flip-test`` overrides it, and the runner follows the metadata."""
+    model = trained_like(build_model("small", num_categories=7, input_size=64), seed=3)
+    cfg = {"model": {"_target_": "cml.models.build_model", "name": "small", "num_categories": 7, "input_size": 64}}
+    old, new = tmp_path / "old.pt", tmp_path / "new.pt"
+    torch.save({"model": model.state_dict(), "config": cfg}, old)
+    torch.save({"model": model.state_dict(), "config": {**cfg, "flip_test": True}}, new)
+    for ckpt, extra, expected in ((old, [], False), (new, [], True), (new, ["--no-flip-test"], False)):
+        out = tmp_path / f"{ckpt.stem}{len(extra)}.onnx"
+        assert export_main(["--checkpoint", str(ckpt), "--out", str(out), *extra]) == 0
+        det = OnnxLandmarkDetector(out)
+        assert det.metadata["cml.flip_test"] == str(expected).lower() and det.flip_test is expected
+    # the runner's two passes: a detection equals the merge of the crop's and its mirror's raw outputs
+    det = OnnxLandmarkDetector(tmp_path / "new0.onnx")
+    image = np.random.default_rng(1).integers(0, 255, (80, 100, 3), np.uint8)
+    x, _ = det.preprocess(image, np.array([10.0, 5.0, 90.0, 75.0]))
+    merged = merge_flip(det.run(x[None]), det.run(flip_batch(x[None])), det.contract.heatmap_output)
+    one_pass = OnnxLandmarkDetector(tmp_path / "new0.onnx", flip_test=False).detect(image, [10, 5, 90, 75])
+    both = det.detect(image, [10, 5, 90, 75])
+    np.testing.assert_allclose(both.category_probs, softmax(merged["category_logits"][0]), rtol=1e-5, atol=1e-7)
+    assert not np.allclose(both.category_probs, one_pass.category_probs)

@@ -99,6 +99,7 @@ def test_each_missing_contract_key_is_named(model_path: Path, tmp_path: Path, ke
         ({"cml__outputs": '["heatmaps", "logits"]'}, r"outputs \['logits'\] named by metadata cml\.outputs"),
         ({"cml__landmark_names": json.dumps(["a"] * 7)}, r"'heatmaps' has 8 channels, metadata cml\.landmark_names"),
         ({"cml__category_names": '["Tee"]'}, r"'category_logits' has 50 channels, metadata cml\.category_names"),
+        ({"cml__flip_test": "yes"}, r"metadata cml\.flip_test='yes' must be 'true' or 'false'"),
     ],
 )  # fmt: skip
 def test_malformed_contract_is_named(model_path: Path, tmp_path: Path, changes: dict[str, str], message: str) -> None:

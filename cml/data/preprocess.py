@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 
 from cml.data.codec import HeatmapCodec
-from cml.data.tables import IMAGE_MEAN, IMAGE_STD
+from cml.data.tables import FLIP_INDICES, IMAGE_MEAN, IMAGE_STD
 
 #: The training default of the heatmap Gaussian's sigma (heatmap px; every ``configs/data/*.yaml``).
 DEFAULT_HEATMAP_SIGMA: Final[float] = 3.0
@@ -77,6 +77,8 @@ class Preprocess:
         heatmap_output: ``"spatial_softmax"`` or ``"gaussian"`` (see :class:`HeatmapCodec`).
         heatmap_size: heatmap side (px), the input side unless the model says otherwise.
         mean, std: per-channel RGB normalisation on [0, 1].
+        flip_test: run the network on the crop and on its mirror image and average the two (:func:`merge_flip`);
+            twice the inference time, a lower error on held-out data (docs/model_card.md).
     """
 
     input_size: int
@@ -86,6 +88,7 @@ class Preprocess:
     heatmap_size: int | None = None
     mean: tuple[float, float, float] = IMAGE_MEAN
     std: tuple[float, float, float] = IMAGE_STD
+    flip_test: bool = False
 
     def __post_init__(self) -> None:
         if self.heatmap_size is None:  # one spelling of "the input resolution", so contracts compare equal
@@ -134,6 +137,7 @@ class Preprocess:
             "cml.heatmap_sigma": repr(float(self.heatmap_sigma)),
             "cml.heatmap_output": self.heatmap_output,
             "cml.heatmap_size": str(int(self.heatmap_size or self.input_size)),
+            "cml.flip_test": "true" if self.flip_test else "false",
         }
 
     @classmethod
@@ -170,6 +174,9 @@ class Preprocess:
             return (values[0], values[1], values[2])
 
         output = meta.get("cml.heatmap_output", "gaussian")
+        flip = meta.get("cml.flip_test", "false")
+        if flip not in ("true", "false"):
+            raise ValueError(f"{where}: metadata cml.flip_test={flip!r} must be 'true' or 'false'")
         try:
             return cls(
                 input_size=int(number("cml.input_size", None)),
@@ -179,8 +186,44 @@ class Preprocess:
                 heatmap_size=int(number("cml.heatmap_size", number("cml.input_size", None))),
                 mean=triple("cml.mean", IMAGE_MEAN),
                 std=triple("cml.std", IMAGE_STD),
+                flip_test=flip == "true",
             )
         except ValueError as err:
             if str(err).startswith(where):
                 raise
             raise ValueError(f"{where}: {err}") from err
+
+
+def flip_batch(images: np.ndarray) -> np.ndarray:
+    """Network inputs ``(..., 3, S, S)`` mirrored left to right (the flip test's second pass)."""
+    return np.ascontiguousarray(images[..., ::-1])
+
+
+def merge_flip(
+    outputs: Mapping[str, np.ndarray], flipped: Mapping[str, np.ndarray], heatmap_output: str
+) -> dict[str, np.ndarray]:
+    """Average a batch's outputs with those of its mirror image (:func:`flip_batch`).
+
+    The mirrored heatmaps are flipped back and their left/right channels swapped (``FLIP_INDICES``); spatial-softmax
+    maps are averaged as distributions (the result is the log of the mean of the two softmaxes, still logits),
+    Gaussian maps as they are; category and attribute logits are averaged (a garment's category does not change
+    in a mirror). Shapes ``(B, K, h, w)`` and ``(B, C)`` as :meth:`OnnxLandmarkDetector.run` returns them.
+    """
+    a = np.asarray(outputs["heatmaps"], np.float32)
+    b = np.asarray(flipped["heatmaps"], np.float32)[:, list(FLIP_INDICES), :, ::-1]
+    if heatmap_output == "spatial_softmax":
+        n, k, h, w = a.shape
+
+        def softmax(x: np.ndarray) -> np.ndarray:
+            x = x.reshape(n, k, -1)
+            e = np.exp(x - x.max(axis=-1, keepdims=True))
+            return e / e.sum(axis=-1, keepdims=True)
+
+        heatmaps = np.log(np.maximum(0.5 * (softmax(a) + softmax(b)), 1e-30)).reshape(n, k, h, w)
+    else:
+        heatmaps = 0.5 * (a + b)
+    merged = {"heatmaps": np.ascontiguousarray(heatmaps, dtype=np.float32)}
+    for key in outputs:
+        if key != "heatmaps":
+            merged[key] = (0.5 * (np.asarray(outputs[key]) + np.asarray(flipped[key]))).astype(np.float32)
+    return merged

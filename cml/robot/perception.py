@@ -9,6 +9,7 @@ project); the largest eigenvalue of each landmark's covariance is the policy's u
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,7 +18,7 @@ from typing import Any
 import numpy as np
 import onnxruntime as ort
 
-from cml.data.preprocess import Preprocess, apply_affine, invert_affine
+from cml.data.preprocess import Preprocess, apply_affine, flip_batch, invert_affine, merge_flip
 
 REQUIRED_KEYS: tuple[str, ...] = (
     "cml.input_size",
@@ -73,6 +74,8 @@ class OnnxLandmarkDetector:
         path: the ``.onnx`` file (its external ``.data`` file, if any, beside it).
         providers: onnxruntime execution providers (default: CPU).
         intra_op_threads: onnxruntime intra-op threads (0 = onnxruntime's default).
+        flip_test: average each detection with that of the mirrored crop; ``None`` (default) = as the model's
+            ``cml.flip_test`` metadata says (what its evaluation measured).
 
     Raises:
         ValueError: naming the file and the problem: missing, empty, not loadable by onnxruntime (random bytes, a
@@ -81,7 +84,12 @@ class OnnxLandmarkDetector:
     """
 
     def __init__(
-        self, path: str | Path, *, providers: list[str] | None = None, intra_op_threads: int = 0
+        self,
+        path: str | Path,
+        *,
+        providers: list[str] | None = None,
+        intra_op_threads: int = 0,
+        flip_test: bool | None = None,
     ) -> None:
         self.path = Path(path)
         if not self.path.is_file():
@@ -118,6 +126,9 @@ class OnnxLandmarkDetector:
         self.model_name = meta.get("cml.model_name", "")
         # The training contract: crop, normalisation, and the sigma that sets the covariance window (3 sigma).
         self.contract = Preprocess.from_metadata(meta, where=str(self.path))
+        if flip_test is not None:
+            self.contract = dataclasses.replace(self.contract, flip_test=bool(flip_test))
+        self.flip_test = self.contract.flip_test
         self.heatmap_sigma = self.contract.heatmap_sigma
         self.codec = self.contract.codec()
 
@@ -226,6 +237,8 @@ class OnnxLandmarkDetector:
         """
         x, affine = self.preprocess(image_rgb, bbox)
         out = self.run(x[None])
+        if self.flip_test:  # the crop and its mirror image, averaged (cml.data.preprocess.merge_flip)
+            out = merge_flip(out, self.run(flip_batch(x[None])), self.contract.heatmap_output)
         decoded = self.codec.decode(out["heatmaps"][0])
         back = invert_affine(affine)  # network input -> image pixels (pixel-centre convention both sides)
         landmarks = apply_affine(back, decoded.positions)

@@ -167,6 +167,9 @@ def export_main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("model.onnx"), help="the .onnx file to write")
     parser.add_argument("--opset", type=int, default=DEFAULT_OPSET)
     parser.add_argument("--external-data", action="store_true", help="weights in <out>.data beside the graph")
+    parser.add_argument("--flip-test", action=argparse.BooleanOptionalAction, default=None,
+                        help="record that the runner averages each crop with its mirror image (default: as the "
+                             "checkpoint's config.flip_test says; off for --untrained)")  # fmt: skip
     args = parser.parse_args(argv)
     return run_cli("cml-export", lambda: _export(args))
 
@@ -189,7 +192,7 @@ def _export(args: argparse.Namespace) -> int:
     if args.checkpoint is not None:
         model, _ = load_checkpoint_model(args.checkpoint)
         extra["cml.weights_source"] = f"checkpoint:{args.checkpoint.name}"
-        contract = contract_of(args.checkpoint, model)
+        contract = contract_of(args.checkpoint, model, args.flip_test)
         source = f"weights from {args.checkpoint}"
     else:
         model = build_model(
@@ -205,6 +208,9 @@ def _export(args: argparse.Namespace) -> int:
     size = args.input_size or model.input_size
     if contract is not None and contract.input_size != size:
         contract = None  # exported at another size than trained: training defaults at that size
+    if contract is None and args.flip_test:
+        contract = Preprocess(input_size=size, heatmap_output=str(model.config.get("heatmap_output", "gaussian")),
+                              flip_test=True)  # fmt: skip
     out = export_onnx(model, args.out, input_size=size, external_data=args.external_data, metadata=extra,
                       opset=args.opset, preprocess=contract)  # fmt: skip
     where = f"weights in {out.name}.data beside it" if args.external_data else "weights inside the file"

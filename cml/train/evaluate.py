@@ -21,7 +21,7 @@ from cml import metrics as M
 from cml.data.codec import HeatmapCodec
 from cml.data.dataset import LandmarkDataset, collate_skip, item_image, record_problems
 from cml.data.errors import DataError, ProblemReport
-from cml.data.preprocess import Preprocess, apply_affine, crop_affine
+from cml.data.preprocess import Preprocess, apply_affine, crop_affine, flip_batch, merge_flip
 from cml.data.schema import Annotation
 from cml.data.tables import CATEGORY_NAMES, FLIP_INDICES, IMAGE_MEAN, IMAGE_STD, NO_CATEGORY
 from cml.errors import UserError
@@ -60,14 +60,23 @@ class Predictions:
     input_size: tuple[int, int]
 
 
-def torch_forward(model: nn.Module, device: torch.device) -> Forward:
-    """A forward function over a torch model (eval mode, no grad) returning numpy outputs."""
+def torch_forward(model: nn.Module, device: torch.device, flip_test: bool = False) -> Forward:
+    """A forward function over a torch model (eval mode, no grad) returning numpy outputs; with ``flip_test`` the
+    outputs are averaged with those of the mirrored images (:func:`cml.data.preprocess.merge_flip`, as the robot
+    runner does for a model exported with the flip test)."""
 
-    def run(images: torch.Tensor) -> dict[str, np.ndarray]:
-        model.eval()
+    def once(images: torch.Tensor) -> dict[str, np.ndarray]:
         with torch.no_grad():
             out = model(images.to(device))
         return {k: v.float().cpu().numpy() for k, v in out.items()}
+
+    def run(images: torch.Tensor) -> dict[str, np.ndarray]:
+        model.eval()
+        out = once(images)
+        if not flip_test:
+            return out
+        mirrored = once(torch.from_numpy(flip_batch(images.cpu().numpy())))
+        return merge_flip(out, mirrored, str(getattr(model, "config", {}).get("heatmap_output", "gaussian")))
 
     return run
 
@@ -282,16 +291,19 @@ def _load_forward(cfg: DictConfig, device: torch.device) -> tuple[Scorer, Prepro
     raw images), its preprocessing contract, and its file."""
     if cfg.checkpoint:
         model, _ = load_model(cfg.checkpoint, device)
-        forward = torch_forward(model, device)
+        flip = cfg.get("flip_test")
+        contract = contract_of(cfg.checkpoint, model, None if flip is None else bool(flip))
+        forward = torch_forward(model, device, contract.flip_test)
 
         def run_torch(ds: LandmarkDataset, report: ProblemReport) -> Predictions:
             return predict(forward, make_loader(ds, int(cfg.batch_size)), ds.codec, report)
 
-        return run_torch, contract_of(cfg.checkpoint, model), Path(cfg.checkpoint)
+        return run_torch, contract, Path(cfg.checkpoint)
     from cml.robot.perception import OnnxLandmarkDetector
 
     try:
-        detector = OnnxLandmarkDetector(cfg.onnx)
+        flip = cfg.get("flip_test")
+        detector = OnnxLandmarkDetector(cfg.onnx, flip_test=None if flip is None else bool(flip))
     except ValueError as err:
         raise UserError(str(err)) from err
     except Exception as err:  # onnxruntime's own errors (protobuf parsing, ...) have no common base class

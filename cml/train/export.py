@@ -234,12 +234,16 @@ def load_checkpoint_model(path: str | Path) -> tuple[LandmarkCategoryNet, dict[s
     return model.eval(), kwargs
 
 
-def contract_of(path: str | Path, model: LandmarkCategoryNet) -> Preprocess:
+def contract_of(path: str | Path, model: LandmarkCategoryNet, flip_test: bool | None = None) -> Preprocess:
     """The preprocessing contract a checkpoint was trained with: its ``config.data`` sigma, bbox enlargement and
-    heatmap size, the model's input size and map type (training defaults where the config lacks a value)."""
+    heatmap size, the model's input size and map type (training defaults where the config lacks a value), and its
+    ``config.flip_test`` (``False`` for checkpoints written before the key existed) unless ``flip_test`` says."""
     ckpt = read_checkpoint_file(path)
-    data = (ckpt.get("config") or {}).get("data") if isinstance(ckpt, dict) else None
+    config = (ckpt.get("config") or {}) if isinstance(ckpt, dict) else {}
+    data = config.get("data") if isinstance(config, dict) else None
     data = data if isinstance(data, dict) else {}
+    if flip_test is None:
+        flip_test = bool(config.get("flip_test", False)) if isinstance(config, dict) else False
     size = int(model.input_size)
     return Preprocess(
         input_size=size,
@@ -248,4 +252,5 @@ def contract_of(path: str | Path, model: LandmarkCategoryNet) -> Preprocess:
         heatmap_sigma=float(data.get("sigma") or DEFAULT_HEATMAP_SIGMA) / int(model.config.get("heatmap_stride", 1)),
         heatmap_output=str(model.config.get("heatmap_output", "gaussian")),
         heatmap_size=size // int(model.config.get("heatmap_stride", 1)),
+        flip_test=bool(flip_test),
     )

@@ -91,6 +91,7 @@ def kfold(cfg: DictConfig) -> dict[str, Any]:
     annotations = read_all(cfg.data)
     folds = fold_names([a.image_path.name for a in annotations], int(cfg.kfold.k), int(cfg.kfold.seed))
     start_model, _ = load_model(str(cfg.init_checkpoint), device)
+    flip = bool(cfg.get("flip_test", False))  # as the folds' own validation and cml-eval score them
     tuned: list[Predictions] = []
     start: list[Predictions] = []
     floor: list[Predictions] = []
@@ -106,9 +107,9 @@ def kfold(cfg: DictConfig) -> dict[str, Any]:
         best = out / f"fold_{i}" / "checkpoints" / "best.pt"
         model, _ = load_model(best, device)
         loader = make_loader(held_ds, int(cfg.train.batch_size))
-        tuned.append(predict(torch_forward(model, device), loader, held_ds.codec))
-        start.append(predict(torch_forward(start_model, device), loader, held_ds.codec))
-        train_pred = predict(torch_forward(start_model, device), make_loader(train_ds, 16), train_ds.codec)
+        tuned.append(predict(torch_forward(model, device, flip), loader, held_ds.codec))
+        start.append(predict(torch_forward(start_model, device, flip), loader, held_ds.codec))
+        train_pred = predict(torch_forward(start_model, device, flip), make_loader(train_ds, 16), train_ds.codec)
         floor.append(_mean_shape(train_pred, start[-1]))
         per_fold.append({"images": held, "steps": int(result.get("global_step", 0)), **_scores(tuned[-1], swap)})
         print(f"fold {i + 1}/{len(folds)}: {len(held)} held-out images, NE {per_fold[-1]['ne_avg']:.4f}")

@@ -30,11 +30,17 @@ from cml.train.evaluate import evaluate
 from cml.train.export import load_checkpoint_model
 
 
-def half_precision_checkpoint(best: Path, out: Path, provenance: dict[str, Any]) -> Path:
-    """Write ``best``'s weights (floating tensors in fp16) with its config and ``provenance`` to ``out``."""
+def half_precision_checkpoint(
+    best: Path, out: Path, provenance: dict[str, Any], flip_test: bool | None = None
+) -> Path:
+    """Write ``best``'s weights (floating tensors in fp16) with its config and ``provenance`` to ``out``;
+    ``flip_test`` (when given) sets the config's ``flip_test``, which evaluation and export follow."""
     blob = load_checkpoint(best)
     weights = {k: (v.half() if v.is_floating_point() else v) for k, v in blob["model"].items()}
-    return save_checkpoint(out, {"model": weights, "config": blob["config"], "state": blob.get("state", {}),
+    config = dict(blob["config"])
+    if flip_test is not None:
+        config["flip_test"] = bool(flip_test)
+    return save_checkpoint(out, {"model": weights, "config": config, "state": blob.get("state", {}),
                                  "shipped": provenance})  # fmt: skip
 
 
@@ -133,6 +139,9 @@ def model_card(provenance: dict[str, Any], results: dict[str, dict[str, Any]], k
         f"{provenance['train_time_s'] / 60:.0f} min from the run's start to its best checkpoint on "
         f"{provenance['machine']}; shipped checkpoint `{provenance['checkpoint']}` (stage index "
         f"{provenance['best_stage']}, epoch {provenance['best_epoch']}).",
+        f"- Test-time flip (`flip_test`): {'on' if cfg.get('flip_test') else 'off'}; every result below, `cml-eval`, "
+        "the ONNX export and the robot runner "
+        + ("average each crop's outputs with its mirror image's." if cfg.get("flip_test") else "use one pass."),
         "",
         "## Results (NE: normalised landmark error, lower is better; mean shape: every landmark at its mean position "
         "in the training crops)",
@@ -169,11 +178,18 @@ def model_card(provenance: dict[str, Any], results: dict[str, dict[str, Any]], k
 
 
 def ship(
-    run: Path, out: Path, card: Path, kfold_dir: Path | None = None, checkpoint: str = "best.pt"
+    run: Path,
+    out: Path,
+    card: Path,
+    kfold_dir: Path | None = None,
+    checkpoint: str = "best.pt",
+    flip_test: bool | None = None,
 ) -> dict[str, Any]:
     best = run / "checkpoints" / checkpoint
     blob = load_checkpoint(best)
-    cfg = blob["config"]
+    cfg = dict(blob["config"])
+    if flip_test is not None:
+        cfg["flip_test"] = bool(flip_test)
     manifest_path = Path(cfg["data"]["root"]) / "manifest.json"
     manifest = json.loads(manifest_path.read_text()) if manifest_path.is_file() else {}
     best_state = blob.get("state", {})
@@ -188,7 +204,7 @@ def ship(
         "checkpoint": checkpoint, "best_stage": str(blob.get("stage", best_state.get("stage_index", "?"))),
         "best_epoch": best_state.get("epoch", "?"), "init": _init_provenance(cfg),
     }  # fmt: skip
-    half_precision_checkpoint(best, out, provenance)
+    half_precision_checkpoint(best, out, provenance, flip_test)
     provenance["size_mb"] = out.stat().st_size / 2**20
     provenance["config"] = cfg
     shipped_net, _ = load_checkpoint_model(out)  # rebuilt as every user of the file will rebuild it
@@ -211,12 +227,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--checkpoint", default="best.pt", help="which file of RUN/checkpoints/ to ship")
     ap.add_argument("--out", type=Path, default=SHIPPED_MODEL)
     ap.add_argument("--card", type=Path, default=Path("docs/model_card.md"))
+    ap.add_argument("--flip-test", action=argparse.BooleanOptionalAction, default=None,
+                    help="set the shipped config's flip_test (default: the run's)")
     args = ap.parse_args(argv)
 
     def body() -> int:
         if not (args.run / "checkpoints" / args.checkpoint).is_file():
             raise UserError(f"{args.run}: no checkpoints/{args.checkpoint} (is it a cml-train run folder?)")
-        ship(args.run, args.out, args.card, args.kfold, args.checkpoint)
+        ship(args.run, args.out, args.card, args.kfold, args.checkpoint, args.flip_test)
         return 0
 
     return run_cli("cml-ship", body)

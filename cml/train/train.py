@@ -494,16 +494,20 @@ def _stop_reason(state: TrainState, loop: LoopSettings, info: DistInfo, device: 
     return reason
 
 
-def validate(model: nn.Module, dataset: LandmarkDataset, batch_size: int, device: torch.device) -> Predictions:
-    """Predictions of ``model`` over every item of ``dataset`` (eval mode; the previous mode is restored)."""
+def validate(
+    model: nn.Module, dataset: LandmarkDataset, batch_size: int, device: torch.device, flip_test: bool = False
+) -> Predictions:
+    """Predictions of ``model`` over every item of ``dataset`` (eval mode; the previous mode is restored), with the
+    test-time flip when ``flip_test`` (config ``flip_test``, what evaluation and the exported model will do)."""
     was_training = model.training
-    pred = predict(torch_forward(model, device), make_loader(dataset, batch_size, 0), dataset.codec)
+    pred = predict(torch_forward(model, device, flip_test), make_loader(dataset, batch_size, 0), dataset.codec)
     model.train(was_training)
     return pred
 
 
 def _val_metrics(run: _Run) -> tuple[dict[str, float], tuple[Predictions, NEResult, dict[int, float] | None]]:
-    pred = validate(run.model, run.val_ds, int(run.cfg.train.batch_size), run.device)
+    pred = validate(run.model, run.val_ds, int(run.cfg.train.batch_size), run.device,
+                    bool(run.cfg.get("flip_test", False)))
     ne, topk, _ = score(pred, swap_if_better=False)
     metrics = {"val_ne": float(ne.average), "stage": float(run.state.stage_index)}
     if topk is not None:
