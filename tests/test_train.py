@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import torch
 from hydra import compose, initialize_config_module
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from cml.train import checkpoint as ckpt
 from cml.train.train import train
@@ -308,3 +308,20 @@ def test_render_if_missing_renders_a_missing_synthetic_set(tmp_path: Path) -> No
     assert render_if_missing(cfg.data) is True
     assert len(read_all(cfg.data)) == 3
     assert render_if_missing(cfg.data) is False  # present now: nothing to do
+
+
+def test_extra_roots_train_on_several_rendered_sets_and_a_missing_one_is_named(tmp_path: Path) -> None:
+    """``data.extra_roots`` adds more sets (each with its own splits) after ``data.root``; a missing one is named."""
+    from cml.errors import MissingPathError
+    from cml.train.builders import read_all, select_split
+
+    a = write_inlab_dataset(tmp_path / "scene_a", n=6, seed=0)
+    b = write_inlab_dataset(tmp_path / "scene_b", n=9, seed=1)
+    data = OmegaConf.create({"format": "inlab", "root": str(a), "extra_roots": [str(b)], "left_right": "image",
+                             "on_error": "raise"})  # fmt: skip
+    anns = read_all(data)
+    assert len(anns) == 15 and {p.image_path.parent.parent.name for p in anns} == {"scene_a", "scene_b"}
+    assert len(select_split(anns, "val")) == 2 + 3  # every third sample of each set
+    data.extra_roots = [str(b), str(tmp_path / "nowhere")]
+    with pytest.raises(MissingPathError, match=r"nowhere does not exist \(data\.extra_roots\[1\]="):
+        read_all(data)

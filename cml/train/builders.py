@@ -25,23 +25,28 @@ def resolve_path(path: str | Path) -> Path:
 
 
 def read_all(data_cfg: DictConfig, report: ProblemReport | None = None) -> list[Annotation]:
-    """Every annotation record of the configured dataset (read once; bad records go to ``report``).
+    """Every annotation record of the configured dataset (read once; bad records go to ``report``): ``data.root``
+    and, after it, each of ``data.extra_roots`` (more sets in the same format, each with its own splits, e.g. two
+    cml-synth renderings of different scenes trained on together).
 
     Raises:
-        MissingPathError: when ``data.root`` does not exist, with the config's ``missing_hint`` (or the
-            ``cml-synth`` command that renders a synthetic set).
+        MissingPathError: when ``data.root`` (or an extra root) does not exist, with the config's ``missing_hint``
+            (or the ``cml-synth`` command that renders a synthetic set).
     """
-    root = resolve_path(data_cfg.root)
-    if not root.exists():
-        hint = missing_hint(data_cfg)
-        raise MissingPathError(f"dataset root {root} does not exist (data.root={data_cfg.root}); {hint}")
-    annotations = read_dataset(
-        root,
-        format=data_cfg.format,
-        left_right=data_cfg.get("left_right"),
-        report=report,
-        on_error=data_cfg.get("on_error", "raise"),
-    )
+    annotations: list[Annotation] = []
+    extra = [(f"data.extra_roots[{i}]", r) for i, r in enumerate(data_cfg.get("extra_roots") or [])]
+    for key, value in [("data.root", data_cfg.root), *extra]:
+        root = resolve_path(value)
+        if not root.exists():
+            hint = missing_hint(data_cfg) if key == "data.root" else "render it, or drop it from data.extra_roots"
+            raise MissingPathError(f"dataset root {root} does not exist ({key}={value}); {hint}")
+        annotations += read_dataset(
+            root,
+            format=data_cfg.format,
+            left_right=data_cfg.get("left_right"),
+            report=report,
+            on_error=data_cfg.get("on_error", "raise"),
+        )
     return filter_images(annotations, data_cfg.get("include"), data_cfg.get("exclude"))
 
 

@@ -61,6 +61,8 @@ def evaluate_shipped(model: Path, train_cfg: dict[str, Any], out: Path) -> dict[
     data_root = train_cfg["data"]["root"]
     shared = shared_data_root()
     sets = [("synthetic test", ["data=synthetic", f"data.root={data_root}", "split=test"])]
+    for extra in train_cfg["data"].get("extra_roots") or []:
+        sets.append((f"synthetic test ({Path(extra).name})", ["data=synthetic", f"data.root={extra}", "split=test"]))
     if (shared / "inlab-dev" / "info.csv").is_file():
         sets.append(("In-Lab (20, swap rule)", ["data=inlab"]))
     if (shared / "ctu-samples").is_dir():
@@ -129,8 +131,9 @@ def model_card(provenance: dict[str, Any], results: dict[str, dict[str, Any]], k
         f"{net['heatmap_stride']}, landmark branch width {net['landmark_width_mult']}, CoordConv "
         f"{'on' if net['landmark_coords'] else 'off'}.",
         *_init_line(provenance.get("init")),
-        f"- Data: `{cfg['data']['root']}`, {provenance['train_samples']} training samples rendered by "
-        f"{provenance['generator']}.",
+        f"- Data: `{cfg['data']['root']}`"
+        + "".join(f" + `{r}`" for r in cfg["data"].get("extra_roots") or [])
+        + f", {provenance['train_samples']} training samples rendered by {provenance['generator']}.",
         f"- Augmentation: `{json.dumps(cfg['augment'])}`.",
         f"- Optimiser: `{json.dumps(cfg['optim'])}`; batch {cfg['train']['batch_size']}, stages "
         f"{cfg['train']['stages']}, stage epochs {cfg['train'].get('stage_epochs')}.",
@@ -190,16 +193,19 @@ def ship(
     cfg = dict(blob["config"])
     if flip_test is not None:
         cfg["flip_test"] = bool(flip_test)
-    manifest_path = Path(cfg["data"]["root"]) / "manifest.json"
-    manifest = json.loads(manifest_path.read_text()) if manifest_path.is_file() else {}
+    def generator(root: str) -> str:
+        path = Path(root) / "manifest.json"
+        m = json.loads(path.read_text()) if path.is_file() else {}
+        return (f"{m.get('generator', '?')} version {m.get('generator_version', '?')} (mode {m.get('mode', '?')}, "
+                f"seed {m.get('seed', '?')})")  # fmt: skip
+
     best_state = blob.get("state", {})
     provenance: dict[str, Any] = {
         "run": str(run), "commit": _git_commit(), "file": str(out.name),
         "steps": int(blob.get("state", {}).get("global_step", 0)),
         # wall time from the run's start (its config.yaml) to its best checkpoint
         "train_time_s": best.stat().st_mtime - (run / "config.yaml").stat().st_mtime,
-        "generator": f"{manifest.get('generator', '?')} version {manifest.get('generator_version', '?')} "
-                     f"(mode {manifest.get('mode', '?')}, seed {manifest.get('seed', '?')})",
+        "generator": " and ".join(generator(r) for r in [cfg["data"]["root"], *(cfg["data"].get("extra_roots") or [])]),
         "machine": "a 2-core x86_64 CPU (no GPU)",
         "checkpoint": checkpoint, "best_stage": str(blob.get("stage", best_state.get("stage_index", "?"))),
         "best_epoch": best_state.get("epoch", "?"), "init": _init_provenance(cfg),
@@ -211,7 +217,8 @@ def ship(
     provenance["model_config"] = shipped_net.config
     provenance["parameters"] = sum(p.numel() for p in shipped_net.parameters())
     with initialize_config_module("cml.configs", version_base="1.3"):
-        tcfg = compose("train", overrides=[f"data.root={cfg['data']['root']}"])
+        extra = ",".join(str(r) for r in cfg["data"].get("extra_roots") or [])
+        tcfg = compose("train", overrides=[f"data.root={cfg['data']['root']}", f"data.extra_roots=[{extra}]"])
     provenance["train_samples"] = len(select_split(read_all(tcfg.data), cfg["data"].get("train_split")))
     results = evaluate_shipped(out, cfg, run / "shipped_eval")
     kfold = json.loads((kfold_dir / "metrics.json").read_text()) if kfold_dir is not None else None

@@ -5,6 +5,7 @@ root: ${paths.data_dir}/synthetic
 # about 2 minutes on 2 cores); cml-train data.render_if_missing=true runs it.
 render: {count: 480, size: [256, 192], mode: geometric, seed: 0, garments: [tee, long_sleeve, tank, shorts, trousers, skirt]}
 render_if_missing: false
+extra_roots: []         # more cml-synth folders read after root (each with its own splits), e.g. another scene
 left_right: image
 train_split: train
 val_split: val
