@@ -342,6 +342,11 @@ def _report(
     lines += ["", f"The loader delivers {ratio:.1f}× the images the CPU-size training step consumes "
                   f"({'not' if ratio >= 1 else 'IS'} the bottleneck).", ""]  # fmt: skip
     lines += ["## Evaluation (best checkpoint)", ""]
+    flip = bool(cfg.get("flip_test", False))
+    lines.append(f"Test-time flip (this run's config `flip_test`): {'on' if flip else 'off'}"
+                 + (" — each crop's outputs averaged with its mirror image's, in validation, `cml-eval` and the "
+                    "ONNX runner alike." if flip else "."))  # fmt: skip
+    lines.append("")
     rows = {}
     for name, m in metrics.items():
         rows[f"{name} (n={m.get('num_samples')})"] = [*(m["ne"]["per_landmark"]), m["ne"]["average"]]
