@@ -1,12 +1,14 @@
 # @package _global_
-# The shipped CPU model, third generation: one model for the real robot scenes and the simulator's. The realistic
+# A candidate for the shipped CPU model: one model for the real robot scenes and the simulator's. The realistic
 # renderings (In-Lab: sewn garments hanging from two drawn arms; CTU: spread or folded on wooden boards) together
 # with the geometric ones (plain and patterned cloth folded along the named fold lines or at random, seen from above
 # and obliquely: the garment world the stretching policy runs in, and the demo's renderings), fine-tuned from the
-# shipped model, everything at once (stage `all`). The second generation, trained on the realistic set alone, scored
-# about the mean shape on geometric renderings and placed a third of the stretching episodes' landmarks within 3 cm.
-# Render both sets first:
-#   cml-synth data/realistic --mode realistic --count 2500 --seed 303 --size 400 300
+# shipped model, everything at once (stage `all`). The shipped model, trained on the realistic set alone, scores
+# about the mean shape on geometric renderings and places about a third of the stretching episodes' landmarks
+# within 3 cm. Trained and measured this way (twice), not shipped: on the realistic test split it missed the rule it
+# was to be shipped by (docs/model_card.md describes the model that is shipped).
+# Render both sets first (the sets of that run):
+#   cml-synth data/realistic --mode realistic --count 2100 --seed 304 --size 400 300
 #   cml-synth data/geometric --mode geometric --count 1500 --seed 305 --size 400 300 \
 #       --garments tee long_sleeve tank shorts trousers skirt towel
 # Resumable: run it again with resume=auto and the same out_dir.
@@ -19,7 +21,7 @@ init_checkpoint: ${paths.shipped_model}
 data:
   root: ${paths.data_dir}/realistic
   extra_roots: ["${paths.data_dir}/geometric"]
-  render: {count: 2500, size: [400, 300], mode: realistic, seed: 303,
+  render: {count: 2100, size: [400, 300], mode: realistic, seed: 304,
            garments: [tee, long_sleeve, tank, shorts, trousers, skirt, towel]}
 augment:
   rotation: {limit_deg: 30.0, p: 0.9}
