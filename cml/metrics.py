@@ -449,3 +449,68 @@ def bootstrap_median_interval(
     medians = np.median(v[rng.integers(0, len(v), size=(resamples, len(v)))], axis=1)
     alpha = (1.0 - level) / 2
     return float(np.quantile(medians, alpha)), float(np.quantile(medians, 1 - alpha))
+
+
+@dataclass(frozen=True)
+class PairedNE:
+    """Two models' NE on the same samples and their difference ``b - a`` with a bootstrap interval.
+
+    Attributes:
+        a, b: NE ("Avg.") of each model on all samples.
+        diff: ``b - a`` (negative: ``b`` is better).
+        low, high: percentile-bootstrap interval of ``diff``, resampling samples (the same draw for both models).
+        n: number of samples.
+    """
+
+    a: float
+    b: float
+    diff: float
+    low: float
+    high: float
+    n: int
+
+
+def paired_ne_difference(
+    dist_a: np.ndarray,
+    dist_b: np.ndarray,
+    visible: np.ndarray,
+    resamples: int = 2000,
+    level: float = 0.95,
+    seed: int = 0,
+) -> PairedNE:
+    """NE of two models scored on the same samples, paired: every bootstrap draw resamples the samples once and
+    recomputes both NEs on it (per-landmark means over the visible entries, then their mean, as
+    :func:`normalized_error`), so the interval of the difference is not inflated by the samples' spread.
+
+    Args:
+        dist_a, dist_b: (N, K) per-landmark normalised distances (:attr:`NEResult.distances`, any swap-if-better
+            already applied per sample), NaN where not visible.
+        visible: (N, K) mask; the same ground truth for both.
+
+    Raises:
+        ValueError: for mismatched shapes or no sample.
+    """
+    da, db = np.asarray(dist_a, np.float64), np.asarray(dist_b, np.float64)
+    vis = np.asarray(visible) != 0
+    if da.shape != db.shape or da.shape != vis.shape or da.ndim != 2:
+        raise ValueError(f"paired_ne_difference: distances {da.shape} / {db.shape} and visible {vis.shape} must be "
+                         "the same (N, K)")  # fmt: skip
+    n = da.shape[0]
+    if n == 0:
+        raise ValueError("paired_ne_difference: no sample")
+    rng = np.random.default_rng(seed)
+    weights = rng.multinomial(n, np.full(n, 1.0 / n), size=resamples).astype(np.float64)  # (B, N) draw counts
+    counts = weights @ vis.astype(np.float64)
+
+    def ne(d: np.ndarray) -> tuple[float, np.ndarray]:
+        d0 = np.where(vis, d, 0.0)
+        full = mean_over_landmarks(np.divide(d0.sum(0), vis.sum(0), out=np.full(d.shape[1], np.nan),
+                                             where=vis.sum(0) > 0))  # fmt: skip
+        per = np.divide(weights @ d0, counts, out=np.full(counts.shape, np.nan), where=counts > 0)
+        return full, np.nanmean(per, axis=1)
+
+    a, boot_a = ne(da)
+    b, boot_b = ne(db)
+    alpha = (1.0 - level) / 2
+    diffs = boot_b - boot_a
+    return PairedNE(a, b, b - a, float(np.quantile(diffs, alpha)), float(np.quantile(diffs, 1 - alpha)), n)

@@ -168,6 +168,15 @@ def test_evaluations_of_different_sets_get_their_own_folders(
     assert a.returncode == b.returncode == 0, (a.stderr[-2000:], b.stderr[-2000:])
     found = sorted(str(p.parent.relative_to(tmp_path)) for p in (tmp_path / "outputs").rglob("metrics.json"))
     assert found == ["outputs/eval/lab-val/tiny-best", "outputs/eval/synth-test/tiny-best"]
+    # two evaluations on the same samples compare sample by sample; on different samples they are refused
+    synth_eval, lab_eval = tmp_path / "outputs/eval/synth-test/tiny-best", tmp_path / "outputs/eval/lab-val/tiny-best"
+    p = run(["cml-eval", "--paired", str(synth_eval), str(synth_eval), "--names", "a", "b"], tmp_path)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "| +0.0000 | [+0.0000, +0.0000] |" in p.stdout
+    p = run(["cml-eval", "--paired", str(synth_eval), str(lab_eval)], tmp_path)
+    assert_user_error(p, "cml-eval", "not evaluated on the same samples")
+    p = run(["cml-eval", "--paired", str(synth_eval), str(tmp_path / "empty")], tmp_path)
+    assert_user_error(p, "cml-eval", "no predictions file")
 
 
 def test_compare_reads_training_folders_and_says_what_writes_a_missing_metrics_file(

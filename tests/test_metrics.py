@@ -20,6 +20,7 @@ from cml.metrics import (
     mask_logits_to_targets,
     mean_over_landmarks,
     normalized_error,
+    paired_ne_difference,
     topk_accuracy,
     wilson_interval,
 )
@@ -304,3 +305,25 @@ def test_iou_of_masks() -> None:
     assert iou(frozen(a), frozen(b)) == pytest.approx(0.4)
     assert iou(a, a) == 1.0 and iou(a, ~a) == 0.0
     assert iou(np.zeros((3, 3), bool), np.zeros((3, 3), bool)) == 1.0  # both empty: nothing to disagree on
+
+
+def test_paired_ne_difference_matches_the_ne_and_pairs_the_draws() -> None:
+    rng = np.random.default_rng(0)
+    true = rng.uniform(0, 100, (200, 8, 2))
+    vis = rng.random((200, 8)) > 0.2
+    # per-sample difficulty shared by both models: a large spread between samples, a small, consistent gap
+    spread = rng.uniform(0.5, 20.0, (200, 1, 1))
+    pred_a = true + spread * rng.standard_normal((200, 8, 2))
+    pred_b = true + 1.05 * (pred_a - true)
+    ne_a = normalized_error(pred_a, true, vis, (100, 100))
+    ne_b = normalized_error(pred_b, true, vis, (100, 100))
+    p = paired_ne_difference(ne_a.distances, ne_b.distances, vis)
+    assert p.n == 200
+    assert p.a == pytest.approx(ne_a.average) and p.b == pytest.approx(ne_b.average)
+    assert p.diff == pytest.approx(0.05 * ne_a.average)
+    # B is worse on every sample: the paired interval excludes 0 although each model's own NE varies far more
+    assert 0 < p.low < p.diff < p.high < 0.1 * ne_a.average
+    same = paired_ne_difference(ne_a.distances, ne_a.distances, vis)
+    assert same.diff == same.low == same.high == 0.0
+    with pytest.raises(ValueError, match="same"):
+        paired_ne_difference(ne_a.distances, ne_b.distances[:10], vis)

@@ -83,11 +83,14 @@ def train_main() -> None:
 EVAL_USAGE = """\
 usage: cml-eval checkpoint=PATH | onnx=PATH [data={data}] [key=value ...]
        cml-eval --compare RUN [RUN ...] [--names NAME ...] [--out TABLE.md]
+       cml-eval --paired EVAL_A EVAL_B [--names A B] [--resamples 2000] [--seed 0]
 
 Evaluate a cml checkpoint (or an exported ONNX model, through onnxruntime) on a configured dataset and write
 metrics.json, ne_table.md, confusion.png and gallery.png into out_dir (default
 outputs/eval/<dataset>[-<split>]/<model>). --compare prints one table over the metrics.json of finished runs:
-training folders (cml-train writes the validation of best.pt there) or evaluation folders.
+training folders (cml-train writes the validation of best.pt there) or evaluation folders. --paired compares two
+models evaluated on the same samples (two out_dirs of cml-eval): NE of each, their difference and its paired
+bootstrap interval over samples.
 
 keys (configs/eval.yaml): checkpoint, onnx, data, data.root, split, out_dir, name, batch_size, gallery_size,
 max_skipped (fraction of the split that may be unreadable before the job fails), device,
@@ -130,6 +133,40 @@ def _compare(argv: list[str]) -> int:
     return 0
 
 
+def _paired(argv: list[str]) -> int:
+    import numpy as np
+
+    from cml.metrics import normalized_error, paired_ne_difference
+
+    parser = argparse.ArgumentParser(prog="cml-eval --paired")
+    parser.add_argument("a", help="evaluation folder of model A (cml-eval's out_dir, predictions.npz inside)")
+    parser.add_argument("b", help="evaluation folder of model B, on the same samples")
+    parser.add_argument("--names", nargs=2, default=None)
+    parser.add_argument("--resamples", type=int, default=2000)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    loaded = []
+    for folder in (args.a, args.b):
+        path = Path(folder) / "predictions.npz"
+        if not path.is_file():
+            raise UserError(f"{path}: no predictions file (cml-eval ... out_dir={folder} writes one)")
+        with np.load(path) as z:
+            loaded.append({k: z[k] for k in z.files})
+    a, b = loaded
+    if not (np.array_equal(a["index"], b["index"]) and np.array_equal(a["visible"], b["visible"])
+            and np.allclose(a["true"], b["true"], atol=1e-3)):  # fmt: skip
+        raise UserError(f"{args.a} and {args.b} were not evaluated on the same samples (indices, visibility or "
+                        "ground truth differ)")  # fmt: skip
+    res = [normalized_error(z["landmarks"], z["true"], z["visible"], z["input_size"],
+                            swap_if_better=bool(z["swap_if_better"])) for z in (a, b)]  # fmt: skip
+    p = paired_ne_difference(res[0].distances, res[1].distances, a["visible"], args.resamples, seed=args.seed)
+    na, nb = args.names or (args.a, args.b)
+    print(f"| samples | NE {na} (A) | NE {nb} (B) | B - A | 95 % interval (paired bootstrap, {args.resamples}) |\n"
+          f"|---:|---:|---:|---:|---:|\n"
+          f"| {p.n} | {p.a:.4f} | {p.b:.4f} | {p.diff:+.4f} | [{p.low:+.4f}, {p.high:+.4f}] |")  # fmt: skip
+    return 0
+
+
 def eval_main(argv: Sequence[str] | None = None) -> int:
     """``cml-eval checkpoint=... data=inlab`` or ``cml-eval --compare run1 run2 ...``."""
     args = list(sys.argv[1:] if argv is None else argv)
@@ -138,6 +175,8 @@ def eval_main(argv: Sequence[str] | None = None) -> int:
         return 0
     if args and args[0] == "--compare":
         return run_cli("cml-eval", lambda: _compare(args[1:]))
+    if args and args[0] == "--paired":
+        return run_cli("cml-eval", lambda: _paired(args[1:]))
 
     def body() -> None:
         from cml.train.evaluate import evaluate

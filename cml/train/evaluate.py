@@ -180,7 +180,8 @@ def write_artifacts(
     gallery_size: int = 12,
     extra: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Write ``metrics.json``, ``ne_table.md``, ``confusion.png`` and ``gallery.png`` under ``out_dir``."""
+    """Write ``metrics.json``, ``predictions.npz`` (per-sample landmarks, truth and visibility), ``ne_table.md``,
+    ``confusion.png`` and ``gallery.png`` under ``out_dir``."""
     out_dir.mkdir(parents=True, exist_ok=True)
     ne, topk, cross = score(pred, swap_if_better=swap_if_better, target_sets=target_sets)
     metrics = build_metrics(
@@ -188,6 +189,10 @@ def write_artifacts(
         model=model_name, num_samples=int(len(pred.index)), extra=extra,
     )  # fmt: skip
     write_metrics_json(out_dir / "metrics.json", metrics)
+    # what `cml-eval --paired` compares two models on, sample by sample
+    np.savez_compressed(out_dir / "predictions.npz", landmarks=pred.landmarks, true=pred.true, visible=pred.visible,
+                        index=pred.index, input_size=np.asarray(pred.input_size),
+                        swap_if_better=np.asarray(swap_if_better))  # fmt: skip
     table = ne_table_markdown({model_name or "model": ne}, title=f"Normalized error on {dataset_name}")
     if topk is not None:
         table += "\n\n" + accuracy_table_markdown({model_name or "model": topk}, title="Category accuracy")
