@@ -86,7 +86,7 @@ usage: cml-eval checkpoint=PATH | onnx=PATH [data={data}] [key=value ...]
        cml-eval --paired EVAL_A EVAL_B [--names A B] [--resamples 2000] [--seed 0]
 
 Evaluate a cml checkpoint (or an exported ONNX model, through onnxruntime) on a configured dataset and write
-metrics.json, ne_table.md, confusion.png and gallery.png into out_dir (default
+metrics.json, predictions.npz, ne_table.md, confusion.png and gallery.png into out_dir (default
 outputs/eval/<dataset>[-<split>]/<model>). --compare prints one table over the metrics.json of finished runs:
 training folders (cml-train writes the validation of best.pt there) or evaluation folders. --paired compares two
 models evaluated on the same samples (two out_dirs of cml-eval): NE of each, their difference and its paired
@@ -136,6 +136,7 @@ def _compare(argv: list[str]) -> int:
 def _paired(argv: list[str]) -> int:
     import numpy as np
 
+    from cml.markdown import markdown_table
     from cml.metrics import normalized_error, paired_ne_difference
 
     parser = argparse.ArgumentParser(prog="cml-eval --paired")
@@ -161,9 +162,9 @@ def _paired(argv: list[str]) -> int:
                             swap_if_better=bool(z["swap_if_better"])) for z in (a, b)]  # fmt: skip
     p = paired_ne_difference(res[0].distances, res[1].distances, a["visible"], args.resamples, seed=args.seed)
     na, nb = args.names or (args.a, args.b)
-    print(f"| samples | NE {na} (A) | NE {nb} (B) | B - A | 95 % interval (paired bootstrap, {args.resamples}) |\n"
-          f"|---:|---:|---:|---:|---:|\n"
-          f"| {p.n} | {p.a:.4f} | {p.b:.4f} | {p.diff:+.4f} | [{p.low:+.4f}, {p.high:+.4f}] |")  # fmt: skip
+    header = ["samples", f"NE {na} (A)", f"NE {nb} (B)", "B - A", f"95 % interval (paired bootstrap, {args.resamples})"]
+    row = [str(p.n), f"{p.a:.4f}", f"{p.b:.4f}", f"{p.diff:+.4f}", f"[{p.low:+.4f}, {p.high:+.4f}]"]
+    print(markdown_table(header, [row]), end="")
     return 0
 
 
