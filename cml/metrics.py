@@ -499,18 +499,18 @@ def paired_ne_difference(
     if n == 0:
         raise ValueError("paired_ne_difference: no sample")
     rng = np.random.default_rng(seed)
-    weights = rng.multinomial(n, np.full(n, 1.0 / n), size=resamples).astype(np.float64)  # (B, N) draw counts
+    # row 0: every sample once (the NE itself); the other rows: how often each sample is drawn in one resample
+    draws = rng.multinomial(n, np.full(n, 1.0 / n), size=resamples)
+    weights = np.vstack([np.ones((1, n)), draws]).astype(np.float64)
     counts = weights @ vis.astype(np.float64)
 
-    def ne(d: np.ndarray) -> tuple[float, np.ndarray]:
-        d0 = np.where(vis, d, 0.0)
-        full = mean_over_landmarks(np.divide(d0.sum(0), vis.sum(0), out=np.full(d.shape[1], np.nan),
-                                             where=vis.sum(0) > 0))  # fmt: skip
-        per = np.divide(weights @ d0, counts, out=np.full(counts.shape, np.nan), where=counts > 0)
-        return full, np.nanmean(per, axis=1)
+    def ne(d: np.ndarray) -> np.ndarray:
+        per_landmark = np.divide(weights @ np.where(vis, d, 0.0), counts, out=np.full(counts.shape, np.nan),
+                                 where=counts > 0)  # fmt: skip
+        return np.array([mean_over_landmarks(row) for row in per_landmark])
 
-    a, boot_a = ne(da)
-    b, boot_b = ne(db)
+    ne_a, ne_b = ne(da), ne(db)
+    diffs = ne_b[1:] - ne_a[1:]
     alpha = (1.0 - level) / 2
-    diffs = boot_b - boot_a
-    return PairedNE(a, b, b - a, float(np.quantile(diffs, alpha)), float(np.quantile(diffs, 1 - alpha)), n)
+    return PairedNE(float(ne_a[0]), float(ne_b[0]), float(ne_b[0] - ne_a[0]), float(np.quantile(diffs, alpha)),
+                    float(np.quantile(diffs, 1 - alpha)), n)  # fmt: skip
