@@ -277,6 +277,16 @@ def _plot_ne(rows: dict[str, list[float | None]], path: Path) -> None:
     fig.savefig(str(path))
 
 
+def _share_words(train_cfg: Any) -> str:
+    """How the run's config divides the wall-time cap among its stages, in words ("" when it does not)."""
+    shares = train_cfg.get("stage_time_share")
+    if not shares:
+        return ""
+    total = sum(float(shares[s]) for s in train_cfg.stages)
+    parts = ", ".join(f"{s} {100 * float(shares[s]) / total:.0f} %" for s in train_cfg.stages)
+    return f" shared among the stages ({parts}; time a stage leaves unused goes to the next)"
+
+
 def _augment_words(aug: Any) -> str:
     """The augmentation config in words, every number read from it."""
     parts = []
@@ -324,7 +334,8 @@ def _report(
     lines += ["## Training", ""]
     lines.append(
         f"CPU-size network `{cfg.model.name}` (input {cfg.model.input_size}), stages {list(cfg.train.stages)}, "
-        f"batch {cfg.train.batch_size}, Adam lr {cfg.optim.optimizer.lr}, wall-time cap {cfg.train.max_time_s} s: "
+        f"batch {cfg.train.batch_size}, Adam lr {cfg.optim.optimizer.lr}, wall-time cap {cfg.train.max_time_s} s"
+        f"{_share_words(cfg.train)}: "
         f"{int(result['global_step'])} optimizer steps ({train_samples} samples) in {timings['training']:.0f} s "
         f"(including per-epoch validation){' — stopped by the time cap' if result.get('stopped') else ''}."
     )

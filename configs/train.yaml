@@ -33,6 +33,8 @@ train:
   early_stopping_patience: 5   # epochs without val improvement (per stage); 0 = off
   max_steps: null         # stop after this many optimizer steps in total (tests, smoke runs)
   max_time_s: null        # stop cleanly (with a checkpoint) after this wall time
+  stage_time_share: null  # with max_time_s, e.g. {landmarks: 36, all: 14}: a stage ends at the first epoch end past
+                          # its share of the cap (cumulative from the start; the last stage has the rest)
   checkpoint_every_steps: 0    # also write last.pt mid-epoch every N steps (0 = only at epoch ends)
   keep_epochs: 2          # epoch_NNN.pt files kept besides last/best/best_<stage> (newest first; null = all)
   log_every_steps: 10

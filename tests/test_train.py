@@ -17,7 +17,9 @@ import torch
 from hydra import compose, initialize_config_module
 from omegaconf import DictConfig, OmegaConf
 
+from cml.errors import UserError
 from cml.train import checkpoint as ckpt
+from cml.train.config_checks import check_train_config
 from cml.train.train import train
 from tests.fixtures import write_inlab_dataset
 
@@ -325,3 +327,32 @@ def test_extra_roots_train_on_several_rendered_sets_and_a_missing_one_is_named(t
     data.extra_roots = [str(b), str(tmp_path / "nowhere")]
     with pytest.raises(MissingPathError, match=r"nowhere does not exist \(data\.extra_roots\[1\]="):
         read_all(data)
+
+
+def test_stage_time_share_ends_a_stage_at_its_share_of_the_cap_and_the_next_one_runs(
+    tiny_data: Path, tmp_path: Path
+) -> None:
+    # The first stage's share (1 part in 10^6 of a one-hour cap, about 4 ms) is used up by its first epoch: it ends
+    # there instead of training its 3 epochs, and the second stage runs its own 2 (the cap is far away).
+    out = tmp_path / "run"
+    cfg = compose_cfg(tiny_overrides(
+        tiny_data, out, "train.stages=[landmarks,all]", "augment=none", "train.early_stopping_patience=0",
+        "train.stage_epochs={landmarks: 3, all: 2}", "train.max_time_s=3600",
+        "train.stage_time_share={landmarks: 1, all: 999999}",
+    ))  # fmt: skip
+    train(cfg)
+    history = json.loads((out / "history.json").read_text())
+    assert [epoch for epoch, _ in history["val_ne"]] == [1, 2, 3]  # 1 epoch of landmarks + 2 of all
+    blob = torch.load(out / "checkpoints" / "last.pt", map_location="cpu", weights_only=False)
+    assert blob["state"]["stage_index"] == 1
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [(["train.max_time_s=60", "train.stage_time_share={landmarks: 1}"], "every stage"),
+     (["train.max_time_s=60", "train.stage_time_share={landmarks: 1, whole: 0}"], "stage_time_share.whole"),
+     (["train.stage_time_share={landmarks: 1, whole: 1}"], "set train.max_time_s")],
+)  # fmt: skip
+def test_a_stage_time_share_that_cannot_work_is_named(tmp_path: Path, overrides: list[str], message: str) -> None:
+    with pytest.raises(UserError, match=message):
+        check_train_config(compose_cfg([*overrides, f"out_dir={tmp_path}"]))

@@ -101,6 +101,16 @@ def check_train_config(cfg: DictConfig) -> None:
     stages = _get(cfg, "train.stages")
     if not isinstance(stages, ListConfig | list) or not stages or any(s not in STAGES for s in stages):
         raise UserError(f"train.stages must be a non-empty list of {list(STAGES)}, got {stages!r}")
+    shares = _get(cfg, "train.stage_time_share")
+    if shares is not None:
+        stages = list(_get(cfg, "train.stages") or [])
+        if not isinstance(shares, DictConfig | Mapping) or sorted(shares) != sorted(stages):
+            raise UserError(f"train.stage_time_share must give every stage of train.stages {stages} a share, "
+                            f"e.g. {{{', '.join(f'{s}: 1' for s in stages)}}}, got {shares!r}")  # fmt: skip
+        for stage in shares:
+            _positive(cfg, f"train.stage_time_share.{stage}")
+        if _get(cfg, "train.max_time_s") is None:
+            raise UserError("train.stage_time_share divides train.max_time_s among the stages: set train.max_time_s")
     stage_epochs = _get(cfg, "train.stage_epochs")
     if stage_epochs is not None:
         if not isinstance(stage_epochs, DictConfig | Mapping):

@@ -531,7 +531,11 @@ def _end_epoch(run: _Run, optimizer: torch.optim.Optimizer, scheduler: Any, stag
     state.global_epoch += 1
     state.step_in_epoch = 0
     patience = int(cfg.train.early_stopping_patience)
-    state.stage_done = broadcast_flag(bool(patience and state.bad_epochs >= patience), info, run.device)
+    out_of_time = _stage_time_used(run)
+    state.stage_done = broadcast_flag(bool(patience and state.bad_epochs >= patience) or out_of_time, info, run.device)
+    if out_of_time and info.is_main:
+        print(f"stage {stage} ends after epoch {state.epoch}: its share of train.max_time_s is used "
+              f"(train.stage_time_share)")
     blob = _checkpoint_blob(cfg, run.model, optimizer, scheduler, state, info)  # collective under DDP
     if info.is_main:
         ckpt.save_checkpoint(run.ckpt_dir / f"epoch_{state.global_epoch:03d}.pt", blob)
@@ -541,6 +545,21 @@ def _end_epoch(run: _Run, optimizer: torch.optim.Optimizer, scheduler: Any, stag
             _save_best(run, blob, stage, ne, topk)
         _write_history(run.out_dir, state)
     return metrics
+
+
+def _stage_time_used(run: _Run) -> bool:
+    """With ``train.stage_time_share``, whether the current stage (not the last) has used its share of
+    ``train.max_time_s``: stage ``i`` may train until ``max_time_s * (share_0 + ... + share_i) / sum(shares)`` after
+    the start, so time an earlier stage left unused goes to the later ones, and on a slow machine every stage is cut
+    in proportion instead of the cap cutting the last stage alone. Checked at epoch ends."""
+    shares = run.cfg.train.get("stage_time_share")
+    max_time = run.cfg.train.max_time_s
+    stages = list(run.cfg.train.stages)
+    if not shares or max_time is None or run.state.stage_index >= len(stages) - 1:
+        return False
+    weights = [float(shares[stage]) for stage in stages]
+    until = float(max_time) * sum(weights[: run.state.stage_index + 1]) / sum(weights)
+    return time.monotonic() - run.start_time >= until
 
 
 def _monitored(run: _Run, stage: str, ne: NEResult, topk: dict[int, float] | None) -> float:

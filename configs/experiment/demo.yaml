@@ -25,4 +25,7 @@ train:
   stage_epochs: {landmarks: 36, all: 14}
   early_stopping_patience: 8
   max_time_s: 660           # safety cap on the whole training
+  # The cap divided as the epochs are: on a slower machine each stage is cut in proportion, instead of the cap cutting
+  # the second stage (where the category head trains) short (2026-12-20: 968 steps, `all` cut, top-1 0.375).
+  stage_time_share: ${train.stage_epochs}
   log_every_steps: 5
