@@ -103,9 +103,8 @@ def check_train_config(cfg: DictConfig) -> None:
         raise UserError(f"train.stages must be a non-empty list of {list(STAGES)}, got {stages!r}")
     shares = _get(cfg, "train.stage_time_share")
     if shares is not None:
-        stages = list(_get(cfg, "train.stages") or [])
         if not isinstance(shares, DictConfig | Mapping) or sorted(shares) != sorted(stages):
-            raise UserError(f"train.stage_time_share must give every stage of train.stages {stages} a share, "
+            raise UserError(f"train.stage_time_share must give every stage of train.stages {list(stages)} a share, "
                             f"e.g. {{{', '.join(f'{s}: 1' for s in stages)}}}, got {shares!r}")  # fmt: skip
         for stage in shares:
             _positive(cfg, f"train.stage_time_share.{stage}")
