@@ -1,16 +1,19 @@
 # @package _global_
-# A candidate for the shipped CPU model: one model for the real robot scenes and the simulator's. The realistic
-# renderings (In-Lab: sewn garments hanging from two drawn arms; CTU: spread or folded on wooden boards) together
-# with the geometric ones (plain and patterned cloth folded along the named fold lines or at random, seen from above
-# and obliquely: the garment world the stretching policy runs in, and the demo's renderings), fine-tuned from the
-# shipped model, everything at once (stage `all`). The shipped model, trained on the realistic set alone, scores
-# about the mean shape on geometric renderings and places about a third of the stretching episodes' landmarks
-# within 3 cm. Trained and measured this way (twice), not shipped: on the realistic test split it missed the rule it
-# was to be shipped by (docs/model_card.md describes the model that is shipped).
-# Render both sets first (the sets of that run):
+# The shipped CPU model's last step (docs/model_card.md): one model for the real robot scenes and the simulator's.
+# The realistic renderings (In-Lab: sewn garments hanging from two drawn arms; CTU: spread or folded on wooden boards)
+# together with geometric ones (plain and patterned cloth folded along the named fold lines or at random, seen from
+# above and obliquely: the garment world the stretching policy runs in, and the demo's renderings), fine-tuned from
+# the model shipped before (trained on the realistic set alone: it scores about the mean shape on geometric
+# renderings), everything at once (stage `all`), 78 % of the training samples realistic. With 58 % realistic (1500
+# geometric renderings, seed 305) the realistic error rose by about 6 % and that model was not shipped; this one was,
+# by a rule fixed before it was trained (paired non-inferiority on fresh realistic renderings, better on fresh
+# geometric ones; issue 10's note of 2026-12-20).
+# Render both sets first (the sets of the shipped run):
 #   cml-synth data/realistic --mode realistic --count 2100 --seed 304 --size 400 300
-#   cml-synth data/geometric --mode geometric --count 1500 --seed 305 --size 400 300 \
+#   cml-synth data/geometric --mode geometric --count 600 --seed 309 --size 400 300 \
 #       --garments tee long_sleeve tank shorts trousers skirt towel
+# init_checkpoint is the shipped file: to redo the shipped run, start from the model it replaced
+# (git show 3ee7338:cml/models/weights/cml_small_synthetic.pt > before.pt; init_checkpoint=before.pt).
 # Resumable: run it again with resume=auto and the same out_dir.
 defaults:
   - override /model: small
