@@ -2,7 +2,8 @@
 
 Every number in the report comes from this run:
 
-1. ``cml-synth`` renders the embedded default data set (geometric folds of the simulator's garments, no download).
+1. ``cml-synth`` renders the embedded default data set (``--mode``: geometric folds of the simulator's garments by
+   default, or its realistic lab and floor scenes; no download).
 2. A contact sheet shows the augmentation (rotation + elastic warp) with the landmarks carried through.
 3. Loader-only and training-step throughput are measured for the CPU-size network (and the paper network).
 4. The CPU-size network trains for a bounded wall time (its configured stages: landmarks, then all).
@@ -48,15 +49,15 @@ def _compose(name: str, overrides: list[str]) -> Any:
         return compose(config_name=name, overrides=overrides)
 
 
-def make_data(out: Path, count: int, size: tuple[int, int], workers: int) -> Path:
+def make_data(out: Path, count: int, size: tuple[int, int], workers: int, mode: str = "geometric") -> Path:
     """Render the synthetic set with ``cml-synth`` in a child process (resumable: a rerun renders nothing new).
 
     The renderer's EGL context stays out of the training process: CUDA-side libraries that torch imports later
     (triton) crash in a process that holds a Mesa EGL context.
     """
-    root = out / "data" / "synthetic"
+    root = out / "data" / ("synthetic" if mode == "geometric" else f"synthetic_{mode}")
     cmd = [sys.executable, "-m", "cml.robot.sim.synth", str(root), "--count", str(count), "--seed", "0", "--mode",
-           "geometric", "--workers", str(workers), "--size", str(size[0]), str(size[1]), "--garments",
+           mode, "--workers", str(workers), "--size", str(size[0]), str(size[1]), "--garments",
            *DEMO_GARMENTS]  # fmt: skip
     t = time.perf_counter()
     done = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "MUJOCO_GL": "egl"})
@@ -178,7 +179,7 @@ def run(args: argparse.Namespace) -> Path:
     timings: dict[str, float] = {}
 
     t = time.perf_counter()
-    root = make_data(out, args.count, tuple(args.size), args.workers)
+    root = make_data(out, args.count, tuple(args.size), args.workers, args.mode)
     timings["synthetic data"] = time.perf_counter() - t
 
     overrides = ["experiment=demo", f"data.root={root}", f"out_dir={out / 'train'}",
@@ -252,7 +253,9 @@ def run(args: argparse.Namespace) -> Path:
     ne_rows = {name: m["ne"]["per_landmark"] + [m["ne"]["average"]] for name, m in metrics.items() if m.get("ne")}
     _plot_ne(ne_rows, out / "ne_per_landmark.png")
     timings["total"] = time.perf_counter() - t_start
-    report = _report(out, cfg, result, thr, parity, metrics, evals, timings, train_samples, history, args, baseline)
+    report = _report(
+        out, root, cfg, result, thr, parity, metrics, evals, timings, train_samples, history, args, baseline
+    )
     (out / "REPORT.md").write_text(report)
     _log(f"wrote {out / 'REPORT.md'}")
     return out / "REPORT.md"
@@ -306,12 +309,25 @@ def _augment_words(aug: Any) -> str:
     return "; ".join(parts) or "none"
 
 
+def _data_words(root: Path) -> str:
+    """The rendered set as its ``manifest.json`` describes it (mode, counts per state, camera, garment and split)."""
+    m = json.loads((root / "manifest.json").read_text())
+    counts = m.get("counts", {})
+
+    def listing(key: str) -> str:
+        return ", ".join(f"{k} {v}" for k, v in sorted(counts.get(key, {}).items()))
+
+    return (f"{m['count']} synthetic garments rendered by `cml-synth --mode {m['mode']}` (seed {m['seed']}; "
+            f"{m['width_px']}×{m['height_px']} px; states: {listing('state')}; cameras: {listing('camera')}; "
+            f"garments: {listing('garment')}; splits: {listing('split')})")  # fmt: skip
+
+
 def _fmt(v: float | None, spec: str = ".4f") -> str:
     return "–" if v is None or (isinstance(v, float) and not np.isfinite(v)) else format(v, spec)
 
 
 def _report(
-    out: Path, cfg: Any, result: dict[str, float], thr: dict[str, float], parity: dict[str, float],
+    out: Path, root: Path, cfg: Any, result: dict[str, float], thr: dict[str, float], parity: dict[str, float],
     metrics: dict[str, dict[str, Any]], evals: dict[str, Path], timings: dict[str, float], train_samples: int,
     history: dict[str, Any], args: argparse.Namespace, baseline: dict[str, Any],
 ) -> str:  # fmt: skip
@@ -323,11 +339,7 @@ def _report(
         f"torch {torch.__version__}, {os.cpu_count()} CPU cores, no GPU. Every figure below was measured by this run."
     )
     lines += ["", "## Data", ""]
-    lines.append(
-        f"- Training data: {args.count} synthetic garments rendered by `cml-synth` (geometric folds, "
-        f"{', '.join(DEMO_GARMENTS)}; {args.size[0]}×{args.size[1]} px; splits 80/10/10), read back through the "
-        "In-Lab CSV reader like any dataset."
-    )
+    lines.append(f"- Training data: {_data_words(root)}, read back through the In-Lab CSV reader like any dataset.")
     lines.append(f"- Augmentation (this run's config): {_augment_words(cfg.augment)}; first column the plain crop, "
                  "then four draws:")  # fmt: skip
     lines += ["", "![augmentation](augmentation.png)", ""]
@@ -401,6 +413,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="cml-demo", description=__doc__.splitlines()[0] if __doc__ else None)
     parser.add_argument("--out", default="outputs/demo")
     parser.add_argument("--count", type=int, default=480, help="synthetic samples to render")
+    parser.add_argument(
+        "--mode", default="geometric", choices=("geometric", "realistic"), help="cml-synth mode of the rendered set"
+    )
     parser.add_argument("--size", type=int, nargs=2, default=(256, 192), metavar=("W", "H"))
     parser.add_argument("--workers", type=int, default=1, help="cml-synth processes")
     parser.add_argument("--train-seconds", type=float, default=600.0, help="training wall-time cap")
