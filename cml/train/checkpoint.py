@@ -115,6 +115,22 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     return state
 
 
+def weights_fingerprint(model: torch.nn.Module) -> str:
+    """sha256 of a model's parameters and buffers as it computes with them (names, dtypes, shapes, values).
+
+    Two files that load into the same weights share it whatever else they hold (provenance, optimizer state); an fp16
+    file and the fp32 checkpoint it was rounded from do not.
+    """
+    import hashlib
+
+    digest = hashlib.sha256()
+    for name, tensor in sorted(model.state_dict().items()):
+        t = tensor.detach().cpu().contiguous()
+        digest.update(f"{name}:{t.dtype}:{tuple(t.shape)}".encode())
+        digest.update(t.numpy().tobytes() if t.dtype != torch.bfloat16 else t.float().numpy().tobytes())
+    return digest.hexdigest()
+
+
 def prune_epoch_checkpoints(directory: str | Path, keep: int | None) -> list[Path]:
     """Delete all but the newest ``keep`` ``epoch_NNN.pt`` files in ``directory`` (``None``: keep all).
 

@@ -29,6 +29,7 @@ from cml.data.tables import LANDMARK_NAMES
 from cml.errors import USER_ERROR_EXIT, UserError
 from cml.markdown import markdown_table
 from cml.train.builders import make_dataset, read_all, resolve_device
+from cml.train.checkpoint import weights_fingerprint
 from cml.train.evaluate import Predictions, load_model, make_loader, predict, score, torch_forward
 from cml.train.train import train
 
@@ -119,7 +120,7 @@ def kfold(cfg: DictConfig) -> dict[str, Any]:
         "mean shape of the other folds": {**_scores(_pool(floor), swap), "top1": None, "top3": None},  # no classifier
     }
     metrics = {"k": len(folds), "seed": int(cfg.kfold.seed), "init_checkpoint": str(cfg.init_checkpoint),
-               "rows": rows, "folds": per_fold}  # fmt: skip
+               "init_weights_sha256": weights_fingerprint(start_model), "rows": rows, "folds": per_fold}  # fmt: skip
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     table = kfold_table(metrics)
     (out / "kfold_table.md").write_text(table)

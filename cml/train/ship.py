@@ -25,7 +25,7 @@ from cml.markdown import markdown_table
 from cml.metrics import normalized_error
 from cml.paths import SHIPPED_MODEL, shared_data_root
 from cml.train.builders import make_dataset, read_all, select_split
-from cml.train.checkpoint import load_checkpoint, save_checkpoint
+from cml.train.checkpoint import load_checkpoint, save_checkpoint, weights_fingerprint
 from cml.train.evaluate import evaluate
 from cml.train.export import load_checkpoint_model
 
@@ -106,12 +106,47 @@ def _init_provenance(cfg: dict[str, Any]) -> dict[str, str] | None:
     return {"path": str(path), "sha256": sha, "commit": done.stdout.strip() or "not in the repository"}
 
 
+def _previous_init(out: Path, run: Path, checkpoint: str) -> dict[str, str] | None:
+    """The starting weights' provenance that an earlier ship of the same run and checkpoint recorded in ``out``.
+
+    A run fine-tuned from the shipped file overwrites its own ``init_checkpoint`` when shipped; shipping it again
+    (a new card) must keep what the first ship read, not hash the file it has since become.
+    """
+    if not out.is_file():
+        return None
+    try:
+        prev = load_checkpoint(out).get("shipped") or {}
+    except Exception:  # noqa: BLE001 - an unreadable old file is simply not a source of provenance
+        return None
+    if prev.get("run") == str(run) and prev.get("checkpoint") == checkpoint and prev.get("init"):
+        return dict(prev["init"])
+    return None
+
+
 def _init_line(init: dict[str, str] | None) -> list[str]:
     if init is None:
         return ["- Trained from scratch (no pretrained weights)."]
     card = f"`git show {init['commit']}:docs/model_card.md` says how that model was made"
     return [f"- Started from `{init['path']}` (sha256 `{init['sha256'][:16]}...`, last changed in commit "
             f"`{init['commit']}`; {card})."]  # fmt: skip
+
+
+def kfold_intro(kfold: dict[str, Any], shipped_weights_sha256: str | None) -> str:
+    """The k-fold section's first sentence: the command, and whether it started from this file's weights.
+
+    ``cml-eval-kfold`` records the fingerprint of the weights it fine-tuned from (``init_weights_sha256``); the
+    "synthetic only" row is the shipped model's only when that fingerprint is the shipped file's.
+    """
+    cmd = f"`cml-eval-kfold experiment=inlab_finetune init_checkpoint={kfold['init_checkpoint']}`"
+    recorded = kfold.get("init_weights_sha256")
+    if recorded is None or shipped_weights_sha256 is None:
+        where = "(the run did not record which weights it started from)"
+    elif recorded == shipped_weights_sha256:
+        where = "from this file's weights (fingerprint `" + recorded[:16] + "...`)"
+    else:
+        where = (f"from other weights than this file's (fingerprint `{recorded[:16]}...`, this file's "
+                 f"`{shipped_weights_sha256[:16]}...`): its rows describe that checkpoint")  # fmt: skip
+    return f"{cmd}, {where}, k = {kfold['k']}, seed {kfold['seed']}:"
 
 
 def model_card(provenance: dict[str, Any], results: dict[str, dict[str, Any]], kfold: dict[str, Any] | None) -> str:
@@ -162,8 +197,7 @@ def model_card(provenance: dict[str, Any], results: dict[str, dict[str, Any]], k
     if kfold is not None:
         from cml.train.kfold import kfold_table
 
-        lines += ["## Few-shot adaptation (In-Lab, k-fold)", "",
-                  f"`cml-eval-kfold experiment=inlab_finetune` from this file, k = {kfold['k']}, seed {kfold['seed']}:",
+        lines += ["## Few-shot adaptation (In-Lab, k-fold)", "", kfold_intro(kfold, provenance.get("weights_sha256")),
                   "", kfold_table(kfold)]  # fmt: skip
     stages = list(cfg["train"]["stages"])
     stage = int(provenance["best_stage"]) if str(provenance["best_stage"]).isdigit() else -1
@@ -200,6 +234,7 @@ def ship(
                 f"seed {m.get('seed', '?')})")  # fmt: skip
 
     best_state = blob.get("state", {})
+    init = _previous_init(out, run, checkpoint) or _init_provenance(cfg)  # read before `out` is overwritten
     provenance: dict[str, Any] = {
         "run": str(run), "commit": _git_commit(), "file": str(out.name),
         "steps": int(blob.get("state", {}).get("global_step", 0)),
@@ -208,13 +243,14 @@ def ship(
         "generator": " and ".join(generator(r) for r in [cfg["data"]["root"], *(cfg["data"].get("extra_roots") or [])]),
         "machine": "a 2-core x86_64 CPU (no GPU)",
         "checkpoint": checkpoint, "best_stage": str(blob.get("stage", best_state.get("stage_index", "?"))),
-        "best_epoch": best_state.get("epoch", "?"), "init": _init_provenance(cfg),
+        "best_epoch": best_state.get("epoch", "?"), "init": init,
     }  # fmt: skip
     half_precision_checkpoint(best, out, provenance, flip_test)
     provenance["size_mb"] = out.stat().st_size / 2**20
     provenance["config"] = cfg
     shipped_net, _ = load_checkpoint_model(out)  # rebuilt as every user of the file will rebuild it
     provenance["model_config"] = shipped_net.config
+    provenance["weights_sha256"] = weights_fingerprint(shipped_net)
     provenance["parameters"] = sum(p.numel() for p in shipped_net.parameters())
     with initialize_config_module("cml.configs", version_base="1.3"):
         extra = ",".join(str(r) for r in cfg["data"].get("extra_roots") or [])
