@@ -43,3 +43,19 @@ def test_a_second_ship_of_the_same_run_keeps_the_init_provenance_the_first_recor
     assert _previous_init(out, Path("/runs/a"), "best.pt") == init
     assert _previous_init(out, Path("/runs/b"), "best.pt") is None  # another run: hash its init_checkpoint afresh
     assert _previous_init(tmp_path / "missing.pt", Path("/runs/a"), "best.pt") is None
+
+
+def test_rounding_counts_the_landmarks_fp16_moved(tmp_path) -> None:
+    import numpy as np
+
+    from cml.train.ship import _rounding
+
+    ref = np.zeros((3, 8, 2), np.float32)
+    shipped = ref.copy()
+    shipped[1, 0] = (30.0, 40.0)  # one landmark jumped 50 px (a two-peaked heatmap decoded at its other peak)
+    shipped[2, 5] = (0.5, 0.0)  # sub-pixel noise does not count
+    for name, lms in (("a", shipped), ("b", ref)):
+        (tmp_path / name).mkdir()
+        np.savez(tmp_path / name / "predictions.npz", landmarks=lms)
+    r = _rounding(tmp_path / "a", tmp_path / "b", {"ne": {"average": 0.1}})
+    assert r == {"reference_ne": 0.1, "max_shift_px": 50.0, "moved_over_1px": 1, "landmarks": 24}

@@ -56,8 +56,15 @@ def _mean_shape_ne(train_ds: Any, eval_ds: Any, swap: bool) -> dict[str, Any]:
     return {"average": float(ne.average), "per_landmark": [float(x) for x in ne.per_landmark]}
 
 
-def evaluate_shipped(model: Path, train_cfg: dict[str, Any], out: Path) -> dict[str, dict[str, Any]]:
-    """NE / top-k of ``model`` and of the mean training shape on the synthetic test split, In-Lab and CTU."""
+def evaluate_shipped(
+    model: Path, train_cfg: dict[str, Any], out: Path, reference: Path | None = None
+) -> dict[str, dict[str, Any]]:
+    """NE / top-k of ``model`` and of the mean training shape on the synthetic test split, In-Lab and CTU.
+
+    With ``reference`` (the full-precision checkpoint the fp16 file was made from) each set is scored with it too,
+    with the same test-time flip, and ``rounding`` holds what the fp16 rounding changed: the reference's NE, the
+    largest landmark shift between the two and how many landmarks moved more than a pixel.
+    """
     data_root = train_cfg["data"]["root"]
     shared = shared_data_root()
     sets = [("synthetic test", ["data=synthetic", f"data.root={data_root}", "split=test"])]
@@ -82,7 +89,22 @@ def evaluate_shipped(model: Path, train_cfg: dict[str, Any], out: Path) -> dict[
             eval_ds = make_dataset(ecfg, select_split(read_all(ecfg.data), ecfg.split), train=False)
             swap = bool(ecfg.data.get("swap_if_better", False))
             results[name] = {"model": metrics, "mean_shape": _mean_shape_ne(train_ds, eval_ds, swap)}
+            if reference is not None:
+                rcfg = compose("eval", overrides=[f"checkpoint={reference}", f"out_dir={out / f'reference_{i}'}",
+                                                  "name=reference", f"flip_test={bool(train_cfg.get('flip_test'))}",
+                                                  *ov])  # fmt: skip
+                ref_metrics = evaluate(rcfg)
+                results[name]["rounding"] = _rounding(out / f"eval_{i}", out / f"reference_{i}", ref_metrics)
     return results
+
+
+def _rounding(shipped_dir: Path, reference_dir: Path, ref_metrics: dict[str, Any]) -> dict[str, Any]:
+    """What rounding to fp16 changed on one set: the two runs' predictions compared landmark by landmark."""
+    a = np.load(shipped_dir / "predictions.npz")
+    b = np.load(reference_dir / "predictions.npz")
+    shift = np.linalg.norm(a["landmarks"] - b["landmarks"], axis=-1)  # (N, K) input pixels
+    return {"reference_ne": float(ref_metrics["ne"]["average"]), "max_shift_px": float(shift.max()),
+            "moved_over_1px": int((shift > 1.0).sum()), "landmarks": int(shift.size)}  # fmt: skip
 
 
 def _git_commit() -> str:
@@ -194,6 +216,15 @@ def model_card(provenance: dict[str, Any], results: dict[str, dict[str, Any]], k
         ms = r["mean_shape"]
         body.append([name, "mean shape", *(f"{v:.4f}" for v in ms["per_landmark"]), f"{ms['average']:.4f}", "–"])
     lines += ["", markdown_table(header, body)]
+    rounded = {name: r["rounding"] for name, r in results.items() if "rounding" in r}
+    if rounded:
+        lines += [f"fp16 rounding: the same sets scored with the full-precision `{provenance['checkpoint']}` this "
+                  "file was rounded from (same test-time flip), and how far each predicted landmark moved:", "",
+                  markdown_table(["data", "NE Avg. fp32", "NE Avg. fp16 (this file)", "largest shift px",
+                                  "predicted landmarks moved > 1 px"],
+                                 [[name, f"{r['reference_ne']:.4f}", f"{results[name]['model']['ne']['average']:.4f}",
+                                   f"{r['max_shift_px']:.2f}", f"{r['moved_over_1px']} of {r['landmarks']}"]
+                                  for name, r in rounded.items()])]  # fmt: skip
     if kfold is not None:
         from cml.train.kfold import kfold_table
 
@@ -206,6 +237,14 @@ def model_card(provenance: dict[str, Any], results: dict[str, dict[str, Any]], k
         lines.append(f"- Shipped from the `{stages[stage]}` stage (the checkpoint with the best validation NE): its "
                      "category head did not train, so its top-1 is chance level; the fine-tuning (k-fold rows) "
                      "trains it.")  # fmt: skip
+    moved = sum(r["rounding"]["moved_over_1px"] for r in results.values() if "rounding" in r)
+    if moved:
+        total = sum(r["rounding"]["landmarks"] for r in results.values() if "rounding" in r)
+        largest = max(r["rounding"]["max_shift_px"] for r in results.values() if "rounding" in r)
+        lines.append(f"- A landmark whose heatmap has two peaks of nearly equal height is decoded at either under a "
+                     f"tiny change of the weights: rounding to fp16 moved {moved} of {total} predicted landmarks by "
+                     f"more than a pixel, the farthest by {largest:.0f} px of the {net['input_size']} px crop (the "
+                     "fp16 table).")  # fmt: skip
     lines += [
         "- Trained on rendered garments only; the In-Lab and CTU rows are its first look at real images.",
         "- The shared In-Lab images are 20 of 117; the model was not tuned on them (they only appear in these rows).",
@@ -256,7 +295,7 @@ def ship(
         extra = ",".join(str(r) for r in cfg["data"].get("extra_roots") or [])
         tcfg = compose("train", overrides=[f"data.root={cfg['data']['root']}", f"data.extra_roots=[{extra}]"])
     provenance["train_samples"] = len(select_split(read_all(tcfg.data), cfg["data"].get("train_split")))
-    results = evaluate_shipped(out, cfg, run / "shipped_eval")
+    results = evaluate_shipped(out, cfg, run / "shipped_eval", reference=best)
     kfold = json.loads((kfold_dir / "metrics.json").read_text()) if kfold_dir is not None else None
     card.write_text(model_card(provenance, results, kfold))
     print(f"wrote {out} ({provenance['size_mb']:.1f} MB) and {card}")
