@@ -17,7 +17,8 @@ out_dir: ${hydra:runtime.output_dir}
 device: auto            # auto | cpu | cuda | cuda:N
 deterministic: true     # torch.use_deterministic_algorithms; bitwise-reproducible on CPU
 amp: true               # mixed precision (bf16/fp16 autocast) on GPU only; ignored on CPU
-init_checkpoint: null   # fine-tuning: start from these weights (a checkpoint .pt; not its optimizer or position)
+init_checkpoint: null   # fine-tuning: start from these weights (a checkpoint .pt; not its optimizer or position); the run
+                        # records the file it started from (path, sha256, weights fingerprint) in out_dir/init.json
 resume: null            # null | auto (newest loadable checkpoint under out_dir/checkpoints) | path/to/checkpoint.pt
 # Test-time flip: validation, cml-eval, the ONNX export and the robot runner average the network's outputs on a crop
 # and on its mirror image (left/right landmarks swapped back); saved with every checkpoint, so all of them follow it.

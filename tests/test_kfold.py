@@ -50,4 +50,7 @@ def test_kfold_leaves_each_fold_out_and_pools_the_held_out_predictions(tmp_path:
         seen += fold["images"]
     assert len(seen) == len(set(seen)) == 12
     assert json.loads((tmp_path / "kf" / "metrics.json").read_text())["k"] == 3
+    # every fold records the weights it started from, and they are the ones the table's "synthetic only" row scores
+    fold_init = json.loads((tmp_path / "kf" / "fold_0" / "init.json").read_text())
+    assert fold_init["weights_sha256"] == metrics["init_weights_sha256"]
     assert "fine-tuned (k-fold)" in (tmp_path / "kf" / "kfold_table.md").read_text()

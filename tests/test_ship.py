@@ -59,3 +59,29 @@ def test_rounding_counts_the_landmarks_fp16_moved(tmp_path) -> None:
         np.savez(tmp_path / name / "predictions.npz", landmarks=lms)
     r = _rounding(tmp_path / "a", tmp_path / "b", {"ne": {"average": 0.1}})
     assert r == {"reference_ne": 0.1, "max_shift_px": 50.0, "moved_over_1px": 1, "landmarks": 24}
+
+
+def test_a_fine_tuning_run_records_the_file_it_started_from(tmp_path: Path) -> None:
+    import hashlib
+    import json
+
+    from hydra import compose, initialize_config_module
+
+    from cml.train.ship import _init_provenance
+    from cml.train.train import train
+    from tests.fixtures import write_inlab_dataset
+
+    root = write_inlab_dataset(tmp_path / "data", n=8, size=96)
+    tiny = ["model.input_size=64", "+model.width_mult=0.125", "train.batch_size=4", "train.num_workers=0",
+            "train.val_images=2", "train.max_epochs=1", "train.stage_epochs=null", "train.stages=[landmarks]",
+            f"data.root={root}", "data.train_split=train", "data.val_split=val"]  # fmt: skip
+    start = tmp_path / "start" / "checkpoints" / "best.pt"
+    with initialize_config_module(config_module="cml.configs", version_base="1.3"):
+        train(compose("train", overrides=[f"out_dir={tmp_path / 'start'}", *tiny]))
+        tuned = compose("train", overrides=[f"out_dir={tmp_path / 'tuned'}", f"init_checkpoint={start}", *tiny])
+    sha = hashlib.sha256(start.read_bytes()).hexdigest()
+    train(tuned)
+    record = json.loads((tmp_path / "tuned" / "init.json").read_text())
+    assert record["path"] == str(start) and record["sha256"] == sha and len(record["weights_sha256"]) == 64
+    start.write_bytes(b"overwritten since")  # e.g. the shipped file, replaced by this very run
+    assert _init_provenance({"init_checkpoint": str(start)}, tmp_path / "tuned")["sha256"] == sha

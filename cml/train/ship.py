@@ -112,20 +112,37 @@ def _git_commit() -> str:
     return done.stdout.strip() or "unknown"
 
 
-def _init_provenance(cfg: dict[str, Any]) -> dict[str, str] | None:
+def _init_provenance(cfg: dict[str, Any], run: Path | None = None) -> dict[str, str] | None:
     """Where the run's starting weights came from (``init_checkpoint``): path, sha256 and, for a file the repository
-    holds, the last commit that changed it (whose docs/model_card.md says how it was made); ``None`` from scratch.
-    Read before shipping, which may overwrite that very file."""
+    holds, the commit whose version of it had that sha256 (its docs/model_card.md says how it was made); ``None``
+    from scratch. The sha256 is the one the run recorded when it started (``RUN/init.json``), else the file's now,
+    read before shipping, which may overwrite that very file."""
     init = cfg.get("init_checkpoint")
     if not init:
         return None
     import hashlib
 
     path = Path(str(init))
-    sha = hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else "missing"
-    done = subprocess.run(["git", "log", "-1", "--format=%h", "--", str(path)], capture_output=True, text=True,
-                          check=False, cwd=path.parent if path.parent.is_dir() else None)  # fmt: skip
-    return {"path": str(path), "sha256": sha, "commit": done.stdout.strip() or "not in the repository"}
+    recorded = run / "init.json" if run is not None else None
+    if recorded is not None and recorded.is_file():
+        sha = str(json.loads(recorded.read_text())["sha256"])
+    else:
+        sha = hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else "missing"
+    return {"path": str(path), "sha256": sha, "commit": _commit_with_blob(path, sha)}
+
+
+def _commit_with_blob(path: Path, sha256: str) -> str:
+    """The newest commit whose version of ``path`` has this sha256 (``not in the repository`` when none has)."""
+    import hashlib
+
+    cwd = path.parent if path.parent.is_dir() else None
+    log = subprocess.run(["git", "log", "--format=%h", "--", path.name], capture_output=True, text=True, check=False,
+                         cwd=cwd)  # fmt: skip
+    for commit in log.stdout.split():
+        blob = subprocess.run(["git", "show", f"{commit}:./{path.name}"], capture_output=True, check=False, cwd=cwd)
+        if blob.returncode == 0 and hashlib.sha256(blob.stdout).hexdigest() == sha256:
+            return commit
+    return "not in the repository"
 
 
 def _previous_init(out: Path, run: Path, checkpoint: str) -> dict[str, str] | None:
@@ -138,7 +155,7 @@ def _previous_init(out: Path, run: Path, checkpoint: str) -> dict[str, str] | No
         return None
     try:
         prev = load_checkpoint(out).get("shipped") or {}
-    except Exception:  # noqa: BLE001 - an unreadable old file is simply not a source of provenance
+    except UserError:  # an unreadable old file is simply not a source of provenance (it is overwritten next)
         return None
     if prev.get("run") == str(run) and prev.get("checkpoint") == checkpoint and prev.get("init"):
         return dict(prev["init"])
@@ -237,10 +254,10 @@ def model_card(provenance: dict[str, Any], results: dict[str, dict[str, Any]], k
         lines.append(f"- Shipped from the `{stages[stage]}` stage (the checkpoint with the best validation NE): its "
                      "category head did not train, so its top-1 is chance level; the fine-tuning (k-fold rows) "
                      "trains it.")  # fmt: skip
-    moved = sum(r["rounding"]["moved_over_1px"] for r in results.values() if "rounding" in r)
+    moved = sum(r["moved_over_1px"] for r in rounded.values())
     if moved:
-        total = sum(r["rounding"]["landmarks"] for r in results.values() if "rounding" in r)
-        largest = max(r["rounding"]["max_shift_px"] for r in results.values() if "rounding" in r)
+        total = sum(r["landmarks"] for r in rounded.values())
+        largest = max(r["max_shift_px"] for r in rounded.values())
         lines.append(f"- A landmark whose heatmap has two peaks of nearly equal height is decoded at either under a "
                      f"tiny change of the weights: rounding to fp16 moved {moved} of {total} predicted landmarks by "
                      f"more than a pixel, the farthest by {largest:.0f} px of the {net['input_size']} px crop (the "
@@ -273,7 +290,9 @@ def ship(
                 f"seed {m.get('seed', '?')})")  # fmt: skip
 
     best_state = blob.get("state", {})
-    init = _previous_init(out, run, checkpoint) or _init_provenance(cfg)  # read before `out` is overwritten
+    # before `out` is overwritten: the run's own record, else an earlier ship's of this run, else the file now
+    init = _init_provenance(cfg, run) if (run / "init.json").is_file() else None
+    init = init or _previous_init(out, run, checkpoint) or _init_provenance(cfg)
     provenance: dict[str, Any] = {
         "run": str(run), "commit": _git_commit(), "file": str(out.name),
         "steps": int(blob.get("state", {}).get("global_step", 0)),

@@ -18,6 +18,7 @@ uninterrupted run bit for bit on the same machine (``deterministic: true``).
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -239,6 +240,12 @@ def _train(cfg: DictConfig, out_dir: Path, device: torch.device, info: DistInfo)
         state = TrainState(**resume_blob["state"])
     elif cfg.get("init_checkpoint"):
         _load_init_weights(model, Path(str(cfg.init_checkpoint)))
+        if info.is_main:  # which file the run started from, as it was then (it may be overwritten later)
+            init = Path(str(cfg.init_checkpoint))
+            (out_dir / "init.json").write_text(json.dumps({
+                "path": str(init), "sha256": hashlib.sha256(init.read_bytes()).hexdigest(),
+                "weights_sha256": ckpt.weights_fingerprint(model),
+            }, indent=2))  # fmt: skip
     start = time.monotonic()
     run = _Run(cfg, out_dir, device, info, model, loss_fn, train_ds, val_ds, report, state,
                LoopSettings.from_config(cfg, device, start), start)  # fmt: skip
