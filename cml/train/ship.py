@@ -10,6 +10,7 @@ training shape, and writes the card: config, seed, data generator, commit, train
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import subprocess
 import sys
@@ -112,20 +113,23 @@ def _git_commit() -> str:
     return done.stdout.strip() or "unknown"
 
 
-def _init_provenance(cfg: dict[str, Any], run: Path | None = None) -> dict[str, str] | None:
+def _init_provenance(
+    cfg: dict[str, Any], run: Path | None = None, previous: dict[str, str] | None = None
+) -> dict[str, str] | None:
     """Where the run's starting weights came from (``init_checkpoint``): path, sha256 and, for a file the repository
     holds, the commit whose version of it had that sha256 (its docs/model_card.md says how it was made); ``None``
-    from scratch. The sha256 is the one the run recorded when it started (``RUN/init.json``), else the file's now,
-    read before shipping, which may overwrite that very file."""
+    from scratch. In order: what the run recorded when it started (``RUN/init.json``), what an earlier ship of the
+    run recorded (``previous``), else the file as it is now, read before shipping, which may overwrite that very
+    file."""
     init = cfg.get("init_checkpoint")
     if not init:
         return None
-    import hashlib
-
     path = Path(str(init))
     recorded = run / "init.json" if run is not None else None
     if recorded is not None and recorded.is_file():
         sha = str(json.loads(recorded.read_text())["sha256"])
+    elif previous is not None:
+        return previous
     else:
         sha = hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else "missing"
     return {"path": str(path), "sha256": sha, "commit": _commit_with_blob(path, sha)}
@@ -133,8 +137,6 @@ def _init_provenance(cfg: dict[str, Any], run: Path | None = None) -> dict[str, 
 
 def _commit_with_blob(path: Path, sha256: str) -> str:
     """The newest commit whose version of ``path`` has this sha256 (``not in the repository`` when none has)."""
-    import hashlib
-
     cwd = path.parent if path.parent.is_dir() else None
     log = subprocess.run(["git", "log", "--format=%h", "--", path.name], capture_output=True, text=True, check=False,
                          cwd=cwd)  # fmt: skip
@@ -290,9 +292,7 @@ def ship(
                 f"seed {m.get('seed', '?')})")  # fmt: skip
 
     best_state = blob.get("state", {})
-    # before `out` is overwritten: the run's own record, else an earlier ship's of this run, else the file now
-    init = _init_provenance(cfg, run) if (run / "init.json").is_file() else None
-    init = init or _previous_init(out, run, checkpoint) or _init_provenance(cfg)
+    init = _init_provenance(cfg, run, _previous_init(out, run, checkpoint))  # read before `out` is overwritten
     provenance: dict[str, Any] = {
         "run": str(run), "commit": _git_commit(), "file": str(out.name),
         "steps": int(blob.get("state", {}).get("global_step", 0)),
