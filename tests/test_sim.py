@@ -260,6 +260,27 @@ def test_hanging_holds_two_points_and_the_rest_hangs_below() -> None:
         w.close()
 
 
+def test_steep_cameras_keep_the_top_view_orientation() -> None:
+    """A top camera tilted a few degrees in any direction still shows the world's +x to the right and +y up (the
+    realistic generator's CTU scene tilts its camera so; 1.1 turned those images by the tilt's direction)."""
+    from cml.robot.sim.scene import STEEP_VIEW_DEG, CameraSpec
+    from cml.robot.sim.synth import _framing
+
+    for azimuth in np.linspace(0.0, 2 * np.pi, 12, endpoint=False):
+        pos = (0.05 * np.cos(azimuth), 0.05 * np.sin(azimuth), 1.0)  # about 3 degrees off the vertical
+        axes = CameraSpec("tilted", pos, (0.0, 0.0, 0.0), 45.0).xyaxes()
+        assert axes[0] > 0.99 and axes[4] > 0.99  # image right ~ +x, image up ~ +y
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        cam = _framing(rng, "top", np.zeros(3), 0.6, 320, 240, front=False)
+        forward = np.subtract(cam.lookat_m, cam.pos_m)
+        assert abs(forward[2]) / np.linalg.norm(forward) > np.cos(np.deg2rad(STEEP_VIEW_DEG))
+        assert cam.xyaxes()[4] > 0.99
+    # Cameras farther from the vertical keep +z up: the oblique default is unchanged.
+    oblique = CameraSpec("oblique", (0.3, -0.95, 1.0), (0.0, 0.0, 0.0), 50.0).xyaxes()
+    assert abs(oblique[2]) < 1e-12 and oblique[5] > 0  # image right horizontal, image up has a +z component
+
+
 def test_flat_landmarks_stay_visible_at_grazing_angles() -> None:
     """Where a depth-buffer test breaks down (the sheet is nearly edge-on), the ray cast still sees the landmarks."""
     from cml.robot.sim.scene import CameraSpec

@@ -64,6 +64,10 @@ class PhysicsConfig:
     iterations: int = 50
 
 
+#: A camera looking within this many degrees of straight down or up has the world's ``+y`` as its image up.
+STEEP_VIEW_DEG = 30.0
+
+
 @dataclass(frozen=True)
 class CameraSpec:
     """A pinhole camera aimed at a point; ``fx = fy`` from ``fovy_deg``, principal point at the image centre.
@@ -98,12 +102,17 @@ class CameraSpec:
         return replace(self, fovy_deg=float(np.rad2deg(fovy_from_focal(focal_px, self.height_px))))
 
     def xyaxes(self) -> np.ndarray:
-        """(6,) the MJCF ``xyaxes`` (camera x = image right, camera y = image up; it looks along -z)."""
+        """(6,) the MJCF ``xyaxes`` (camera x = image right, camera y = image up; it looks along -z).
+
+        A camera within :data:`STEEP_VIEW_DEG` of straight down (or up) has the world's ``+y`` (the top of the
+        canonical top view) as its image up; any other keeps the world's ``+z`` up. Near the vertical, ``+z`` says
+        nothing about the image's rotation: a top camera tilted by a degree would turn its image by whatever angle
+        the tilt points to (generator version 1.1 drew the realistic CTU scene's orientation that way, uniformly).
+        """
         forward = np.asarray(self.lookat_m, np.float64) - np.asarray(self.pos_m, np.float64)
         forward /= np.linalg.norm(forward)
-        up = np.array([0.0, 0.0, 1.0])
-        if abs(forward @ up) > 0.999:
-            up = np.array([0.0, 1.0, 0.0])  # looking straight down: image up is +y
+        steep = abs(float(forward[2])) > np.cos(np.deg2rad(STEEP_VIEW_DEG))
+        up = np.array([0.0, 1.0, 0.0]) if steep else np.array([0.0, 0.0, 1.0])
         x = np.cross(forward, up)
         x /= np.linalg.norm(x)
         y = np.cross(-forward, x)

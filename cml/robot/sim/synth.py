@@ -58,7 +58,9 @@ from cml.robot.sim.materials import camera_effects, sample_cloth
 from cml.robot.sim.scene import DEFAULT_CAMERAS, Appearance, CameraSpec, PhysicsConfig, sample_appearance
 from cml.robot.sim.states import GEOMETRIC_STATES, apply_folds, jitter_fold, random_folds, state_folds
 
-GENERATOR_VERSION = "1.1"
+#: 1.1: chest graphics on plain tops. 1.2: the realistic CTU scene's top camera keeps the garment's orientation
+#: (turned by up to ±0.8 rad as documented; 1.1 turned it uniformly, from the camera's tilt: ``CameraSpec.xyaxes``).
+GENERATOR_VERSION = "1.2"
 MODES = ("geometric", "physical", "realistic")
 CAMERAS = ("top", "oblique")
 SPLITS = ("train",) * 8 + ("val", "test")
