@@ -85,3 +85,34 @@ def test_a_fine_tuning_run_records_the_file_it_started_from(tmp_path: Path) -> N
     assert record["path"] == str(start) and record["sha256"] == sha and len(record["weights_sha256"]) == 64
     start.write_bytes(b"overwritten since")  # e.g. the shipped file, replaced by this very run
     assert _init_provenance({"init_checkpoint": str(start)}, tmp_path / "tuned")["sha256"] == sha
+
+
+def test_a_restored_earlier_shipped_file_is_named_by_its_commit(tmp_path: Path) -> None:
+    """``git show <commit>:<weights> > before.pt`` (how a shipped run is redone) names that commit, not "not in the
+    repository"."""
+    import hashlib
+    import json
+    import subprocess
+
+    from cml.train.ship import NOT_IN_REPOSITORY, _init_provenance
+
+    repo = tmp_path / "repo"
+    (repo / "weights").mkdir(parents=True)
+    shipped = repo / "weights" / "model.pt"
+    git = ["git", "-C", str(repo), "-c", "user.name=t", "-c", "user.email=t@t"]
+    subprocess.run(["git", "init", "-q", str(repo)], check=True)
+    shipped.write_bytes(b"first model")
+    subprocess.run([*git, "add", "weights/model.pt"], check=True)
+    subprocess.run([*git, "commit", "-q", "-m", "first"], check=True)
+    first = subprocess.run([*git, "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    shipped.write_bytes(b"second model")
+    subprocess.run([*git, "commit", "-q", "-am", "second"], check=True)
+    restored = tmp_path / "before.pt"
+    restored.write_bytes(b"first model")
+    run = tmp_path / "run"
+    run.mkdir()
+    sha = hashlib.sha256(b"first model").hexdigest()
+    (run / "init.json").write_text(json.dumps({"path": str(restored), "sha256": sha}))
+    cfg = {"init_checkpoint": str(restored)}
+    assert _init_provenance(cfg, run)["commit"] == NOT_IN_REPOSITORY
+    assert _init_provenance(cfg, run, shipped=shipped) == {"path": str(restored), "sha256": sha, "commit": first}

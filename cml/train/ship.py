@@ -108,19 +108,23 @@ def _rounding(shipped_dir: Path, reference_dir: Path, ref_metrics: dict[str, Any
             "moved_over_1px": int((shift > 1.0).sum()), "landmarks": int(shift.size)}  # fmt: skip
 
 
+NOT_IN_REPOSITORY = "not in the repository"
+
+
 def _git_commit() -> str:
     done = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=False)
     return done.stdout.strip() or "unknown"
 
 
 def _init_provenance(
-    cfg: dict[str, Any], run: Path | None = None, previous: dict[str, str] | None = None
+    cfg: dict[str, Any], run: Path | None = None, previous: dict[str, str] | None = None, shipped: Path | None = None
 ) -> dict[str, str] | None:
     """Where the run's starting weights came from (``init_checkpoint``): path, sha256 and, for a file the repository
     holds, the commit whose version of it had that sha256 (its docs/model_card.md says how it was made); ``None``
     from scratch. In order: what the run recorded when it started (``RUN/init.json``), what an earlier ship of the
     run recorded (``previous``), else the file as it is now, read before shipping, which may overwrite that very
-    file."""
+    file. A file the repository does not hold is looked up among the versions of ``shipped`` (the file being
+    written): an earlier shipped model restored with ``git show <commit>:<shipped file> > before.pt``."""
     init = cfg.get("init_checkpoint")
     if not init:
         return None
@@ -132,11 +136,14 @@ def _init_provenance(
         return previous
     else:
         sha = hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else "missing"
-    return {"path": str(path), "sha256": sha, "commit": _commit_with_blob(path, sha)}
+    commit = _commit_with_blob(path, sha)
+    if commit == NOT_IN_REPOSITORY and shipped is not None:
+        commit = _commit_with_blob(shipped, sha)
+    return {"path": str(path), "sha256": sha, "commit": commit}
 
 
 def _commit_with_blob(path: Path, sha256: str) -> str:
-    """The newest commit whose version of ``path`` has this sha256 (``not in the repository`` when none has)."""
+    """The newest commit whose version of ``path`` has this sha256 (:data:`NOT_IN_REPOSITORY` when none has)."""
     cwd = path.parent if path.parent.is_dir() else None
     log = subprocess.run(["git", "log", "--format=%h", "--", path.name], capture_output=True, text=True, check=False,
                          cwd=cwd)  # fmt: skip
@@ -144,7 +151,7 @@ def _commit_with_blob(path: Path, sha256: str) -> str:
         blob = subprocess.run(["git", "show", f"{commit}:./{path.name}"], capture_output=True, check=False, cwd=cwd)
         if blob.returncode == 0 and hashlib.sha256(blob.stdout).hexdigest() == sha256:
             return commit
-    return "not in the repository"
+    return NOT_IN_REPOSITORY
 
 
 def _previous_init(out: Path, run: Path, checkpoint: str) -> dict[str, str] | None:
@@ -292,7 +299,7 @@ def ship(
                 f"seed {m.get('seed', '?')})")  # fmt: skip
 
     best_state = blob.get("state", {})
-    init = _init_provenance(cfg, run, _previous_init(out, run, checkpoint))  # read before `out` is overwritten
+    init = _init_provenance(cfg, run, _previous_init(out, run, checkpoint), out)  # read before `out` is overwritten
     provenance: dict[str, Any] = {
         "run": str(run), "commit": _git_commit(), "file": str(out.name),
         "steps": int(blob.get("state", {}).get("global_step", 0)),
