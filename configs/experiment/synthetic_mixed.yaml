@@ -7,12 +7,14 @@
 # renderings), everything at once (stage `all`), 78 % of the training samples realistic. With 58 % realistic (1500
 # geometric renderings, seed 305) the realistic error rose by about 6 % and that model was not shipped; this one was,
 # by a rule fixed before it was trained (paired non-inferiority on fresh realistic renderings, better on fresh
-# geometric ones; issue 10's note of 2026-12-20).
+# geometric ones; issue 10's note of 2026-12-20). The model shipped now is the same recipe from the same start on
+# the realistic set rendered again by generator 1.2 (CTU-scene images upright within +-0.8 rad, not turned at
+# random), kept by a rule fixed before it was trained (rule 9 in issue 10's note of 2026-12-20, second session).
 # Render both sets first (the sets of the shipped run):
 #   cml-synth data/realistic --mode realistic --count 2100 --seed 304 --size 400 300
 #   cml-synth data/geometric --mode geometric --count 600 --seed 309 --size 400 300 \
 #       --garments tee long_sleeve tank shorts trousers skirt towel
-# init_checkpoint is the shipped file: to redo the shipped run, start from the model it replaced
+# init_checkpoint is the shipped file: to redo the shipped run, start from the model it started from
 # (git show 3ee7338:cml/models/weights/cml_small_synthetic.pt > before.pt; init_checkpoint=before.pt).
 # Resumable: run it again with resume=auto and the same out_dir.
 defaults:
