@@ -32,9 +32,9 @@ def test_demo_report_holds_measured_tables(tiny_demo: Path) -> None:
     assert "| Method | L.Col | R.Col | L.Slv | R.Slv | L.Wst | R.Wst | L.Hem | R.Hem | Avg. |" in report
     assert "synthetic (n=" in report and "images/s" in report and "max |Δ heatmaps|" in report
     # the data sentence is the rendered set's own manifest, not a fixed description
-    manifest = json.loads((tiny_demo / "data" / "synthetic" / "manifest.json").read_text())
+    manifest = json.loads((tiny_demo / "data" / "synthetic_realistic" / "manifest.json").read_text())
     states = ", ".join(f"{k} {v}" for k, v in sorted(manifest["counts"]["state"].items()))
-    sentence = f"30 synthetic garments rendered by `cml-synth --mode geometric` (seed 0; 128×96 px; states: {states};"
+    sentence = f"30 synthetic garments rendered by `cml-synth --mode realistic` (seed 0; 128×96 px; states: {states};"
     assert sentence in report
     for png in ("augmentation.png", "loss.png", "ne_per_landmark.png", "eval/synthetic/gallery.png"):
         assert (tiny_demo / png).stat().st_size > 1000, png
