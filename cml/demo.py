@@ -49,7 +49,7 @@ def _compose(name: str, overrides: list[str]) -> Any:
         return compose(config_name=name, overrides=overrides)
 
 
-def make_data(out: Path, count: int, size: tuple[int, int], workers: int, mode: str = "realistic") -> Path:
+def make_data(out: Path, count: int, size: tuple[int, int], workers: int, mode: str) -> Path:
     """Render the synthetic set with ``cml-synth`` in a child process (resumable: a rerun renders nothing new).
 
     The renderer's EGL context stays out of the training process: CUDA-side libraries that torch imports later

@@ -8,6 +8,7 @@ A file that fails to load (truncated by a full disk, copied half-way) is skipped
 
 from __future__ import annotations
 
+import hashlib
 import os
 import random
 import tempfile
@@ -115,14 +116,17 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     return state
 
 
+def file_sha256(path: str | Path) -> str:
+    """sha256 of a file's bytes (which exact file a run started from or a card describes)."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
 def weights_fingerprint(model: torch.nn.Module) -> str:
     """sha256 of a model's parameters and buffers as it computes with them (names, dtypes, shapes, values).
 
     Two files that load into the same weights share it whatever else they hold (provenance, optimizer state); an fp16
     file and the fp32 checkpoint it was rounded from do not.
     """
-    import hashlib
-
     digest = hashlib.sha256()
     for name, tensor in sorted(model.state_dict().items()):
         t = tensor.detach().cpu().contiguous()

@@ -26,7 +26,7 @@ from cml.markdown import markdown_table
 from cml.metrics import normalized_error
 from cml.paths import SHIPPED_MODEL, shared_data_root
 from cml.train.builders import make_dataset, read_all, select_split
-from cml.train.checkpoint import load_checkpoint, save_checkpoint, weights_fingerprint
+from cml.train.checkpoint import file_sha256, load_checkpoint, save_checkpoint, weights_fingerprint
 from cml.train.evaluate import evaluate
 from cml.train.export import load_checkpoint_model
 
@@ -135,7 +135,7 @@ def _init_provenance(
     elif previous is not None:
         return previous
     else:
-        sha = hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else "missing"
+        sha = file_sha256(path) if path.is_file() else "missing"
     commit = _commit_with_blob(path, sha)
     if commit == NOT_IN_REPOSITORY and shipped is not None:
         commit = _commit_with_blob(shipped, sha)
@@ -302,7 +302,7 @@ def ship(
     init = _init_provenance(cfg, run, _previous_init(out, run, checkpoint), out)  # read before `out` is overwritten
     provenance: dict[str, Any] = {
         "run": str(run), "commit": _git_commit(), "file": str(out.name),
-        "steps": int(blob.get("state", {}).get("global_step", 0)),
+        "steps": int(best_state.get("global_step", 0)),
         # wall time from the run's start (its config.yaml) to its best checkpoint
         "train_time_s": best.stat().st_mtime - (run / "config.yaml").stat().st_mtime,
         "generator": " and ".join(generator(r) for r in [cfg["data"]["root"], *(cfg["data"].get("extra_roots") or [])]),

@@ -18,7 +18,6 @@ uninterrupted run bit for bit on the same machine (``deterministic: true``).
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import os
@@ -243,7 +242,7 @@ def _train(cfg: DictConfig, out_dir: Path, device: torch.device, info: DistInfo)
         if info.is_main:  # which file the run started from, as it was then (it may be overwritten later)
             init = Path(str(cfg.init_checkpoint))
             (out_dir / "init.json").write_text(json.dumps({
-                "path": str(init), "sha256": hashlib.sha256(init.read_bytes()).hexdigest(),
+                "path": str(init), "sha256": ckpt.file_sha256(init),
                 "weights_sha256": ckpt.weights_fingerprint(model),
             }, indent=2))  # fmt: skip
     start = time.monotonic()
