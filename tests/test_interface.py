@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 import pytest
@@ -116,6 +116,11 @@ class _Arm:
 
     def pick_place(self, pick_xyz: np.ndarray, place_xyz: np.ndarray, lift_m: float = 0.1, arc: bool = False) -> None:
         self.workspace.check_pick_place(pick_xyz, place_xyz, lift_m, 0.5)
+
+    def pick_place_pair(self, picks_xyz: np.ndarray, places_xyz: np.ndarray, lifts_m: Sequence[float],
+                        arc: bool = False) -> None:
+        for pick, place, lift in zip(picks_xyz, places_xyz, lifts_m, strict=True):
+            self.workspace.check_pick_place(pick, place, lift, 0.5)
 
     def move_grippers(self, targets_xyz: Mapping[int, np.ndarray], speed_mps: float) -> None:
         self.workspace.check_gripper_moves(targets_xyz, HERE, speed_mps)

@@ -47,6 +47,8 @@ def test_folded_hem_reaches_success_with_oracle_perception(
     assert all((tmp_path / e["image"]).is_file() for e in lines)
     assert {"landmarks_xy_m", "uncertainty_m2", "mode", "pick_xyz", "place_xyz", "true_errors_m"} <= set(lines[0])
     assert max(e for e in lines[-1]["true_errors_m"] if e is not None) <= cfg.tolerance_m
+    pairs = [e for e in lines if e["partner"] >= 0]  # ours places with both hands
+    assert pairs and all(e["mode"] == "place" and len(e["partner_place_xyz"]) == 3 for e in pairs)
     assert (tmp_path / "episode.gif").read_bytes()[:6] == b"GIF89a"
 
 

@@ -145,3 +145,37 @@ def test_a_landmark_beyond_the_workspace_edge_is_not_picked(config: StretchConfi
     d = decide(analysis_of(cfg, moved, towel.relevant), {"none": towel}, cfg, np.random.default_rng(0), BOUNDS)
     assert moved[1, 0] > 0.6 and d.mode == "place" and d.landmark == 7
     assert d.pick_xyz is not None and np.all(np.abs(d.pick_xyz[:2]) <= 0.6)
+
+
+def test_pair_placement_takes_the_worst_other_landmark_along(config: StretchConfig, towel: Template) -> None:
+    xy = flat(towel)
+    moved = xy.copy()
+    moved[7] += [0.0, 0.12]  # right_hem folded up ...
+    moved[6] += [0.0, 0.05]  # ... and left_hem 5 cm
+    cfg = replace(config, ordering="gain", robust_alignment=True, pair_placement=True)
+    d = decide(analysis_of(cfg, moved, towel.relevant), {"none": towel}, cfg, np.random.default_rng(0), BOUNDS)
+    assert d.mode == "place" and d.landmark == 7 and d.partner == 6
+    assert d.partner_pick_xyz is not None and d.partner_place_xyz is not None
+    assert np.allclose(d.partner_pick_xyz[:2], moved[6]) and np.allclose(d.partner_place_xyz[:2], d.aligned_m[6])
+    assert d.partner_lift_m > 0  # misplaced: carried like a placement
+    check_command(d, cfg)
+    # one hand when pair placement is off, and when the only other landmarks lie within pair_min_distance_m
+    single = decide(analysis_of(config, moved, towel.relevant), {"none": towel}, replace(cfg, pair_placement=False),
+                    np.random.default_rng(0), BOUNDS)  # fmt: skip
+    assert single.landmark == 7 and single.partner == -1 and single.partner_pick_xyz is None
+    far = replace(cfg, pair_min_distance_m=2.0)
+    d2 = decide(analysis_of(far, moved, towel.relevant), {"none": towel}, far, np.random.default_rng(0), BOUNDS)
+    assert d2.landmark == 7 and d2.partner == -1
+
+
+def test_a_partner_in_place_is_held_and_a_bad_partner_refused(config: StretchConfig, towel: Template) -> None:
+    xy = flat(towel)
+    moved = xy.copy()
+    moved[7] += [0.0, 0.12]
+    cfg = replace(config, ordering="gain", robust_alignment=True, pair_placement=True)
+    d = decide(analysis_of(cfg, moved, towel.relevant), {"none": towel}, cfg, np.random.default_rng(0), BOUNDS)
+    assert d.partner >= 0 and d.partner_lift_m == 0.0 and "holds" in d.reason  # slid over the table, not lifted
+    with pytest.raises(CommandRefused, match="partner"):
+        check_command(replace(d, partner_place_xyz=np.array([np.nan, 0.0, 0.0])), cfg)
+    with pytest.raises(CommandRefused, match="partner pull"):
+        check_command(replace(d, partner_place_xyz=np.asarray(d.partner_pick_xyz) + [1.0, 0.0, 0.0]), cfg)

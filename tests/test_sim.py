@@ -11,7 +11,7 @@ from cml.data.tables import FLIP_INDICES, LANDMARK_NAMES, NO_CATEGORY, category_
 from cml.robot.interface import Robot, WorkspaceError
 from cml.robot.sim.garments import GARMENT_TYPES, make_garment
 from cml.robot.sim.states import Fold, apply_folds, fold_vertices, geometric_state, state_folds
-from cml.robot.sim.world import carry_path
+from cml.robot.sim.world import GraspError, carry_path
 
 SLOT = {n: i for i, n in enumerate(LANDMARK_NAMES)}
 
@@ -132,6 +132,49 @@ def test_pick_place_moves_the_grasped_landmark_to_the_target(towel_world) -> Non
     w.pick_place(pick, target, lift_m=0.08)
     assert w.last_pick is not None and w.last_pick.landmark == slot
     assert np.linalg.norm(w.landmarks_xyz()[slot] - target) < 0.02
+
+
+def test_the_grasp_takes_the_cloth_under_the_fingers_not_a_pucker_beside_them(towel_world) -> None:  # type: ignore[no-untyped-def]
+    """A pick at a visible corner closes on the corner even when the cloth 2-4 cm beside it stands higher (the
+    earlier rule, the highest vertex within the grasp radius, took the pucker); a layer lying over the corner is
+    what the fingers meet first; beside the cloth they close on the nearest edge vertex."""
+    w = towel_world
+    w.reset("flat", settle_s=0.0)
+    corner = int(w.garment.landmark_vertex[SLOT["right_hem"]])
+    v = w.vertices()
+    d = np.linalg.norm(v[:, :2] - v[corner, :2], axis=1)
+    puckered = v.copy()
+    puckered[np.flatnonzero((d > 0.02) & (d < w.grasp_radius_m)), 2] += 0.03
+    w.set_vertices(puckered)
+    assert w.grasp_vertex(v[corner]) == corner
+    over = v.copy()  # a vertex from 8-12 cm away laid over the corner, 1 cm above it
+    flap = int(np.flatnonzero((d > 0.08) & (d < 0.12))[0])
+    over[flap] = v[corner] + [0.003, 0.003, 0.01]
+    w.set_vertices(over)
+    assert w.grasp_vertex(v[corner]) == flap
+    w.set_vertices(v)
+    outward = np.sign(v[corner, :2] - v[:, :2].mean(axis=0))
+    assert w.grasp_vertex(v[corner] + np.array([*(0.012 * outward), 0.0])) == corner  # just beyond the corner
+
+
+def test_pick_place_pair_lays_two_landmarks_at_once_and_refuses_before_moving(towel_world) -> None:  # type: ignore[no-untyped-def]
+    w = towel_world
+    w.reset("flat", settle_s=0.0)
+    lm = w.landmarks_xyz()
+    a, b = SLOT["left_hem"], SLOT["right_hem"]
+    targets = lm[[a, b]] + np.array([0.05, -0.08, 0.0])  # the towel laid 9 cm farther by both hem corners
+    before_v, before_t = w.vertices(), w.sim_time_s
+    with pytest.raises(GraspError, match="same cloth vertex"):
+        w.pick_place_pair(lm[[a, a]], targets, (0.08, 0.08), arc=True)
+    with pytest.raises(WorkspaceError, match="apart"):  # the second carry crosses the first
+        w.pick_place_pair(lm[[a, b]], lm[[b, a]], (0.0, 0.0), arc=True)
+    with pytest.raises(WorkspaceError, match="outside the workspace"):
+        w.pick_place_pair(lm[[a, b]], targets + [0.0, 0.0, 1.0], (0.08, 0.08), arc=True)
+    assert w.sim_time_s == before_t and np.array_equal(w.vertices(), before_v)
+    w.pick_place_pair(lm[[a, b]], targets, (0.08, 0.08), arc=True)
+    after = w.landmarks_xyz()
+    assert np.linalg.norm(after[[a, b], :2] - targets[:, :2], axis=1).max() < 0.02
+    assert w.last_pick is not None and w.last_pick.landmark == a
 
 
 def test_an_arc_carry_flips_around_the_midpoint_and_lands_at_the_target(towel_world) -> None:  # type: ignore[no-untyped-def]

@@ -13,7 +13,7 @@ centres. The camera math (projection, back-projection onto the table, homographi
 from __future__ import annotations
 
 import reprlib
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
@@ -114,6 +114,24 @@ def _xyz(name: str, xyz: object) -> np.ndarray:
     return p
 
 
+#: Straight segments of an arc carry (:meth:`Robot.pick_place` with ``arc=True``).
+ARC_POINTS = 12
+
+
+def carry_path(start_xyz: np.ndarray, end_xyz: np.ndarray, lift_m: float, arc: bool = False) -> np.ndarray:
+    """(N, 3) waypoints of a pick-and-place carry from ``start_xyz`` to ``end_xyz``: a box (straight up to
+    ``lift_m`` above the higher end, across, down) or an arc (a half-ellipse in the vertical plane through both ends,
+    ``lift_m`` above their midpoint at the top, :data:`ARC_POINTS` segments; with ``lift_m`` half the distance it is
+    a semicircle, every point as far from the midpoint as the ends are)."""
+    start, end = np.asarray(start_xyz, np.float64), np.asarray(end_xyz, np.float64)
+    if arc:
+        theta = np.linspace(0.0, np.pi, ARC_POINTS + 1)[:, None]
+        mid, half = 0.5 * (start + end), 0.5 * (start - end)
+        return mid + half * np.cos(theta) + np.array([0.0, 0.0, float(lift_m)]) * np.sin(theta)
+    carry_z = max(start[2], end[2]) + float(lift_m)
+    return np.array([start, (start[0], start[1], carry_z), (end[0], end[1], carry_z), end])
+
+
 @dataclass(frozen=True)
 class Workspace:
     """The box the grippers may visit, the fastest they may move, the highest lift and the longest hold: the one
@@ -128,6 +146,7 @@ class Workspace:
         max_speed_mps: the fastest allowed Cartesian gripper speed.
         max_lift_m: the highest allowed lift above the pick/place points.
         max_dwell_s: the longest a gripper move may hold still at its end.
+        min_gripper_separation_m: the closest the two grippers may come during a two-handed pick-and-place.
     """
 
     min_xyz_m: tuple[float, float, float] = (-0.6, -0.6, 0.0)
@@ -135,6 +154,7 @@ class Workspace:
     max_speed_mps: float = 1.0
     max_lift_m: float = 0.5
     max_dwell_s: float = 10.0
+    min_gripper_separation_m: float = 0.05
 
     def check_point(self, name: str, xyz: object) -> np.ndarray:
         """Return ``xyz`` as a (3,) float64 array, or raise :class:`WorkspaceError` naming ``name`` and the axis
@@ -263,6 +283,17 @@ class Robot(Protocol):
         down, or with ``arc`` along a half-ellipse ``lift_m`` high in the middle (a flap flipped over its fold line).
 
         Implementations call :meth:`Workspace.check_pick_place` before moving.
+        """
+        ...
+
+    def pick_place_pair(
+        self, picks_xyz: np.ndarray, places_xyz: np.ndarray, lifts_m: Sequence[float], arc: bool = False
+    ) -> None:
+        """Both grippers at once: gripper ``k`` grasps at ``picks_xyz[k]`` (2, 3) and lays the cloth at
+        ``places_xyz[k]`` along :func:`carry_path` ``lifts_m[k]`` high, the two in step, arriving together.
+
+        Implementations call :meth:`Workspace.check_pick_place` for each and keep the grippers
+        :attr:`Workspace.min_gripper_separation_m` apart, before moving.
         """
         ...
 

@@ -30,6 +30,8 @@ policy:
   skip_failed_placements: false
   recentre: false
   placement_gain: 0.3
+  pair_placement: false
+  pair_min_distance_m: 0.08
 oracle:
   noise_m: 0.0
   dropout: 0.0

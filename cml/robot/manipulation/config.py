@@ -67,6 +67,11 @@ class StretchConfig:
             than this share.
         stretch: ``"random"`` (paper: a random contour vertex) or ``"directed"`` (the contour vertex nearest to
             where the aligned template puts the uncertain landmarks, pulled away from the centre).
+        pair_placement: place with both hands: while one gripper places the chosen landmark, the other takes the
+            certain landmark with the largest error (one already in place: held, slid to its target) to its
+            aligned target in the same motion, so the placement does not drag it off.
+        pair_min_distance_m: the two landmarks of a pair placement, and the grippers along the planned carries,
+            stay at least this far apart (otherwise one hand places).
     """
 
     camera: str = "top"
@@ -98,6 +103,8 @@ class StretchConfig:
     skip_failed_placements: bool = False
     recentre: bool = False
     placement_gain: float = 0.3
+    pair_placement: bool = False
+    pair_min_distance_m: float = 0.08
 
     def __post_init__(self) -> None:
         if self.ordering not in ORDERINGS:

@@ -26,7 +26,7 @@ from cml.robot.interface import Observation, Robot, WorkspaceError
 from cml.robot.manipulation.analysis import Analysis, Perception, analyse
 from cml.robot.manipulation.config import StretchConfig
 from cml.robot.manipulation.oracle import category_name
-from cml.robot.manipulation.policy import CommandRefused, Decision, check_command, decide
+from cml.robot.manipulation.policy import CommandRefused, Decision, check_command, decide, placement_lift
 from cml.robot.manipulation.templates import Template, template_errors
 
 OUTCOMES: tuple[str, ...] = ("success", "stalled", "step_limit", "refused", "lost")
@@ -55,6 +55,9 @@ class StepLog:
     policy_s: float
     robot_s: float
     image: str | None = None
+    partner: int = -1
+    partner_pick_xyz: list[float] | None = None
+    partner_place_xyz: list[float] | None = None
 
 
 @dataclass
@@ -118,7 +121,7 @@ def true_errors(observation: Observation, templates: Mapping[str, Template]) -> 
 
 def draw_step(analysis: Analysis, decision: Decision, step: int) -> np.ndarray:
     """The view with the contour (white), landmarks (green certain, red uncertain), aligned template targets (blue
-    crosses) and the action (yellow arrow)."""
+    crosses) and the action (yellow arrow; the second hand of a pair placement orange)."""
     img = np.ascontiguousarray(analysis.view_rgb.copy())
     view = analysis.view
     if len(analysis.contour_px):
@@ -132,10 +135,13 @@ def draw_step(analysis: Analysis, decision: Decision, step: int) -> np.ndarray:
         if np.all(np.isfinite(p)) and analysis.uncertainty_m2[k] < 1.0:
             colour = (40, 220, 40) if analysis.certain[k] else (230, 40, 40)
             cv2.circle(img, (int(round(p[0])), int(round(p[1]))), 4, colour, -1)
-    if decision.pick_xyz is not None and decision.place_xyz is not None:
-        a, b = view.to_view_px(np.stack([decision.pick_xyz, decision.place_xyz]))
-        cv2.arrowedLine(img, tuple(int(x) for x in a.round()), tuple(int(x) for x in b.round()), (255, 230, 0), 2,
-                        tipLength=0.2)  # fmt: skip
+    arrows = [(decision.pick_xyz, decision.place_xyz, (255, 230, 0)),
+              (decision.partner_pick_xyz, decision.partner_place_xyz, (255, 140, 0))]  # fmt: skip
+    for start, end, colour in arrows:
+        if start is not None and end is not None:
+            a, b = view.to_view_px(np.stack([start, end]))
+            cv2.arrowedLine(img, tuple(int(x) for x in a.round()), tuple(int(x) for x in b.round()), colour, 2,
+                            tipLength=0.2)  # fmt: skip
     cv2.putText(img, f"{step}: {decision.mode}", (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (255, 255, 255), 1)
     return img
 
@@ -191,12 +197,12 @@ def run_episode(
         t0 = time.perf_counter()
         analysis = analyse(obs, perception, config)
         t1 = time.perf_counter()
-        decision = decide(analysis, templates, config, rng, bounds, frozenset(skip))
+        decision = decide(analysis, templates, config, rng, bounds, frozenset(skip), ws.max_lift_m)
         if last_place is not None and config.skip_failed_placements and decision.mode == "place":
             k, error_before = last_place
             if decision.landmark == k and not decision.errors_m[k] <= (1 - config.placement_gain) * error_before:
                 skip.add(k)  # the last placement of this landmark did not bring it closer: do something else
-                decision = decide(analysis, templates, config, rng, bounds, frozenset(skip))
+                decision = decide(analysis, templates, config, rng, bounds, frozenset(skip), ws.max_lift_m)
         last_place = None
         t2 = time.perf_counter()
         te = true_errors(obs, templates)
@@ -217,7 +223,9 @@ def run_episode(
             belief_errors_m=_list(decision.errors_m),
             belief_score_m=None if not np.isfinite(decision.score_m) else float(decision.score_m),
             true_errors_m=None if te is None else _list(te), true_mean_m=true_means[-1] if te is not None else None,
-            analysis_s=t1 - t0, policy_s=t2 - t1, robot_s=0.0,
+            analysis_s=t1 - t0, policy_s=t2 - t1, robot_s=0.0, partner=decision.partner,
+            partner_pick_xyz=None if decision.partner_pick_xyz is None else _list(decision.partner_pick_xyz),  # type: ignore[arg-type]
+            partner_place_xyz=None if decision.partner_place_xyz is None else _list(decision.partner_place_xyz),  # type: ignore[arg-type]
         )  # fmt: skip
         log.append(entry)
         if out is not None or keep_frames:
@@ -247,16 +255,23 @@ def run_episode(
             pick, place = check_command(decision, config)
             lift = config.stretch_lift_m
             if decision.mode == "place":
-                dist = float(np.linalg.norm(place[:2] - pick[:2]))
-                lift = min(max(config.lift_m, config.lift_per_m * dist), ws.max_lift_m)
+                lift = placement_lift(float(np.linalg.norm(place[:2] - pick[:2])), config, ws.max_lift_m)
             ws.check_pick_place(pick, place, lift, speed)
+            if decision.partner >= 0:
+                ws.check_pick_place(decision.partner_pick_xyz, decision.partner_place_xyz, decision.partner_lift_m,
+                                    speed)  # fmt: skip
         except (CommandRefused, WorkspaceError) as e:
             outcome, reason = "refused", f"refused before sending: {e}"
             break
         t3 = time.perf_counter()
         clock = getattr(robot, "sim_time_s", None)
         try:
-            if decision.mode == "place" and config.place_motion == "arc":
+            arc = decision.mode == "place" and config.place_motion == "arc"
+            if decision.partner >= 0:
+                robot.pick_place_pair(np.stack([pick, np.asarray(decision.partner_pick_xyz)]),
+                                      np.stack([place, np.asarray(decision.partner_place_xyz)]),
+                                      (lift, decision.partner_lift_m), arc=arc)  # fmt: skip
+            elif arc:
                 robot.pick_place(pick, place, lift, arc=True)
             else:
                 robot.pick_place(pick, place, lift)

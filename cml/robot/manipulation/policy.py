@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cml.data.tables import LANDMARK_NAMES, NUM_LANDMARKS
+from cml.robot.interface import carry_path
 from cml.robot.manipulation.analysis import Analysis
 from cml.robot.manipulation.config import StretchConfig
 from cml.robot.manipulation.templates import Template, align_template
@@ -50,6 +51,10 @@ class Decision:
         errors_m: (8,) believed distance of each certain relevant landmark from its aligned target (NaN others).
         score_m: the policy's progress score: mean over relevant landmarks of the error (capped at ``pull_m``),
             ``pull_m`` for an uncertain one; NaN without a template.
+        partner: with ``pair_placement``, the landmark the second gripper takes along (-1: one hand).
+        partner_pick_xyz: (3,) where the second gripper grasps, or ``None``.
+        partner_place_xyz: (3,) where it lays the partner down, or ``None``.
+        partner_lift_m: the partner's carry height (0: held and slid over the table to its target).
     """
 
     mode: str
@@ -60,10 +65,63 @@ class Decision:
     aligned_m: np.ndarray
     errors_m: np.ndarray
     score_m: float
+    partner: int = -1
+    partner_pick_xyz: np.ndarray | None = None
+    partner_place_xyz: np.ndarray | None = None
+    partner_lift_m: float = 0.0
 
 
 def _xyz(xy: np.ndarray, z: float) -> np.ndarray:
     return np.array([float(xy[0]), float(xy[1]), z])
+
+
+def placement_lift(distance_m: float, config: StretchConfig, max_lift_m: float) -> float:
+    """The carry height of a landmark placement ``distance_m`` long: ``max(lift_m, lift_per_m * distance)``, at
+    most ``max_lift_m`` (the workspace's)."""
+    return min(max(config.lift_m, config.lift_per_m * distance_m), max_lift_m)
+
+
+def _partner(
+    xy: np.ndarray,
+    aligned: np.ndarray,
+    errors: np.ndarray,
+    use: np.ndarray,
+    i: int,
+    pick_xy: np.ndarray,
+    place_xy: np.ndarray,
+    config: StretchConfig,
+    bounds_xy_m: tuple[np.ndarray, np.ndarray] | None,
+    max_lift_m: float,
+) -> tuple[int, np.ndarray, np.ndarray, float] | None:
+    """The second hand of a pair placement: the certain relevant landmark other than ``i`` with the largest
+    believed error whose point and target lie inside the workspace, at least ``pair_min_distance_m`` from ``i``,
+    and whose planned carry keeps that distance from ``i``'s at every waypoint; ``(j, pick, place, lift)`` or
+    ``None``."""
+    candidates = use.copy()
+    candidates[i] = False
+    candidates &= np.all(np.isfinite(aligned), axis=1)
+    candidates &= np.linalg.norm(xy - xy[i], axis=1) > config.pair_min_distance_m
+    if bounds_xy_m is not None:
+        lo, hi = bounds_xy_m[0] + config.edge_margin_m, bounds_xy_m[1] - config.edge_margin_m
+        target = np.nan_to_num(aligned, nan=np.inf)
+        candidates &= np.all((xy >= lo) & (xy <= hi), axis=1) & np.all((target >= lo) & (target <= hi), axis=1)
+    if not candidates.any():
+        return None
+    j = int(np.flatnonzero(candidates)[np.argmax(errors[candidates])])
+    place_j = aligned[j]
+    dist = float(np.linalg.norm(place_j - xy[j]))
+    if dist > config.max_pull_m:
+        place_j = xy[j] + (place_j - xy[j]) * (config.max_pull_m / dist)
+        dist = config.max_pull_m
+    lift_j = placement_lift(dist, config, max_lift_m) if errors[j] > config.place_tolerance_m else 0.0
+    z = config.plane_z_m
+    arc = config.place_motion == "arc"
+    lift_i = placement_lift(float(np.linalg.norm(place_xy - pick_xy)), config, max_lift_m)
+    path_i = carry_path(_xyz(pick_xy, z), _xyz(place_xy, z), lift_i, arc)
+    path_j = carry_path(_xyz(xy[j], z), _xyz(place_j, z), lift_j, arc)
+    if np.linalg.norm(path_i - path_j, axis=1).min() < config.pair_min_distance_m:
+        return None
+    return j, _xyz(xy[j], z), _xyz(place_j, z), lift_j
 
 
 def _total_error(template: Template, xy: np.ndarray, use: np.ndarray, robust: bool, inlier_m: float) -> float:
@@ -202,6 +260,7 @@ def _decide(
     rng: np.random.Generator,
     bounds_xy_m: tuple[np.ndarray, np.ndarray] | None,
     skip: frozenset[int],
+    max_lift_m: float,
 ) -> Decision:
     nan8 = np.full(NUM_LANDMARKS, np.nan)
     nan82 = np.full((NUM_LANDMARKS, 2), np.nan)
@@ -261,7 +320,15 @@ def _decide(
         return Decision("stretch", pick, place, -1, reason, aligned, errors, score)
     reason = f"place {LANDMARK_NAMES[i]} ({config.ordering}): error {errors[i]:.3f} m{note}"
     z = config.plane_z_m
-    return Decision("place", _xyz(pick_xy, z), _xyz(place_xy, z), i, reason, aligned, errors, score)
+    pair = (_partner(xy, aligned, errors, use, i, pick_xy, place_xy, config, bounds_xy_m, max_lift_m)
+            if config.pair_placement else None)  # fmt: skip
+    if pair is None:
+        return Decision("place", _xyz(pick_xy, z), _xyz(place_xy, z), i, reason, aligned, errors, score)
+    j, pick_j, place_j, lift_j = pair
+    held = "takes" if errors[j] > config.place_tolerance_m else "holds"
+    reason += f"; the other hand {held} {LANDMARK_NAMES[j]} (error {errors[j]:.3f} m)"
+    return Decision("place", _xyz(pick_xy, z), _xyz(place_xy, z), i, reason, aligned, errors, score, j, pick_j,
+                    place_j, lift_j)  # fmt: skip
 
 
 def decide(
@@ -271,6 +338,7 @@ def decide(
     rng: np.random.Generator,
     bounds_xy_m: tuple[np.ndarray, np.ndarray] | None = None,
     skip: frozenset[int] = frozenset(),
+    max_lift_m: float = 0.5,
 ) -> Decision:
     """One manipulation decision (see the module docstring).
 
@@ -283,12 +351,13 @@ def decide(
             ``edge_margin_m`` inside it (the motion check still refuses anything outside).
         skip: landmarks not to place now (with ``skip_failed_placements``: those whose last placement did not
             move them); they are treated like uncertain ones.
+        max_lift_m: the highest carry the robot allows (its workspace's ``max_lift_m``).
 
     Returns:
         The decision; mode ``stuck`` when no pull fits inside the workspace.
     """
     try:
-        return _decide(analysis, templates, config, rng, bounds_xy_m, skip)
+        return _decide(analysis, templates, config, rng, bounds_xy_m, skip, max_lift_m)
     except _NoRoom as e:
         nan8 = np.full(NUM_LANDMARKS, np.nan)
         return Decision("stuck", None, None, -1, str(e), np.full((NUM_LANDMARKS, 2), np.nan), nan8, np.nan)
@@ -313,4 +382,16 @@ def check_command(decision: Decision, config: StretchConfig) -> tuple[np.ndarray
     pull = float(np.linalg.norm(place[:2] - pick[:2]))
     if pull < config.min_pull_m - 1e-12 or pull > config.max_pull_m + 1e-9:
         raise CommandRefused(f"pull {pull:.3f} m outside [{config.min_pull_m}, {config.max_pull_m}] m")
+    if decision.partner >= 0:
+        if decision.partner_pick_xyz is None or decision.partner_place_xyz is None:
+            raise CommandRefused(f"pair placement with {LANDMARK_NAMES[decision.partner]} has no partner points")
+        pj = np.asarray(decision.partner_pick_xyz, np.float64)
+        qj = np.asarray(decision.partner_place_xyz, np.float64)
+        if pj.shape != (3,) or qj.shape != (3,) or not (np.all(np.isfinite(pj)) and np.all(np.isfinite(qj))):
+            raise CommandRefused(f"partner pick {pj.tolist()} / place {qj.tolist()} must be 3 finite numbers each")
+        pull_j = float(np.linalg.norm(qj[:2] - pj[:2]))
+        if pull_j > config.max_pull_m + 1e-9:
+            raise CommandRefused(f"partner pull {pull_j:.3f} m longer than {config.max_pull_m} m")
+        if not np.isfinite(decision.partner_lift_m) or decision.partner_lift_m < 0:
+            raise CommandRefused(f"partner lift {decision.partner_lift_m} m must be finite and >= 0")
     return pick, place

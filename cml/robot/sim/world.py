@@ -6,7 +6,7 @@ thread and seeded ``numpy`` generators give bitwise-identical vertex positions a
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import mujoco
@@ -14,7 +14,7 @@ import numpy as np
 
 from cml.data.tables import NUM_LANDMARKS
 from cml.robot.geometry import in_image, project_points
-from cml.robot.interface import Observation, Workspace, WorkspaceError
+from cml.robot.interface import Observation, Workspace, WorkspaceError, carry_path
 from cml.robot.sim.garments import CATEGORY_TYPE_LOWER, CATEGORY_TYPE_UPPER, Garment
 from cml.robot.sim.render import FrameRenderer, camera_extrinsics, camera_intrinsics, landmark_visibility
 from cml.robot.sim.scene import (
@@ -30,22 +30,34 @@ from cml.robot.sim.scene import (
 )
 from cml.robot.sim.states import GEOMETRIC_STATES, INITIAL_STATES, LAYER_M, geometric_state
 
-#: Straight segments of an arc carry (:meth:`GarmentWorld.pick_place` with ``arc=True``).
-ARC_POINTS = 12
+#: Radius of the gripper's finger pads: the disc around a pick point whose highest cloth the fingers close on
+#: (:meth:`GarmentWorld.grasp_vertex`).
+FINGER_RADIUS_M = 0.01
+_FINGER_PAD = FINGER_RADIUS_M * np.array(
+    [[0.0, 0.0]]
+    + [[0.5 * np.cos(a), 0.5 * np.sin(a)] for a in np.linspace(0.0, 2 * np.pi, 6, endpoint=False)]
+    + [[np.cos(a), np.sin(a)] for a in np.linspace(0.0, 2 * np.pi, 12, endpoint=False)]
+)
 
-
-def carry_path(start_xyz: np.ndarray, end_xyz: np.ndarray, lift_m: float, arc: bool = False) -> np.ndarray:
-    """(N, 3) waypoints of a pick-and-place carry from ``start_xyz`` to ``end_xyz``: a box (straight up to
-    ``lift_m`` above the higher end, across, down) or an arc (a half-ellipse in the vertical plane through both ends,
-    ``lift_m`` above their midpoint at the top, :data:`ARC_POINTS` segments; with ``lift_m`` half the distance it is
-    a semicircle, every point as far from the midpoint as the ends are)."""
-    start, end = np.asarray(start_xyz, np.float64), np.asarray(end_xyz, np.float64)
-    if arc:
-        theta = np.linspace(0.0, np.pi, ARC_POINTS + 1)[:, None]
-        mid, half = 0.5 * (start + end), 0.5 * (start - end)
-        return mid + half * np.cos(theta) + np.array([0.0, 0.0, float(lift_m)]) * np.sin(theta)
-    carry_z = max(start[2], end[2]) + float(lift_m)
-    return np.array([start, (start[0], start[1], carry_z), (end[0], end[1], carry_z), end])
+def _triangles_under(
+    vertices: np.ndarray, triangles: np.ndarray, point_xy: np.ndarray
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """The triangles whose (x, y) shadow holds ``point_xy`` (indices) and the height of each at that point, or
+    ``None`` when none does."""
+    a, b, c = (vertices[triangles[:, k]] for k in range(3))
+    e1, e2, r = b[:, :2] - a[:, :2], c[:, :2] - a[:, :2], point_xy - a[:, :2]
+    det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    ok = np.abs(det) > 1e-12
+    safe = np.where(ok, det, 1.0)
+    s = (r[:, 0] * e2[:, 1] - r[:, 1] * e2[:, 0]) / safe
+    t = (e1[:, 0] * r[:, 1] - e1[:, 1] * r[:, 0]) / safe
+    inside = ok & (s >= 0.0) & (t >= 0.0) & (s + t <= 1.0)
+    if not inside.any():
+        return None
+    idx = np.flatnonzero(inside)
+    s, t = s[idx], t[idx]
+    z = (1.0 - s - t) * a[idx, 2] + s * b[idx, 2] + t * c[idx, 2]
+    return idx, z
 
 
 class GraspError(WorkspaceError):
@@ -215,20 +227,38 @@ class GarmentWorld:
         return n + dwell
 
     def grasp_vertex(self, pick_xyz: np.ndarray) -> int:
-        """The vertex a gripper descending at ``pick_xyz`` closes on: the highest within the grasp radius in (x, y).
+        """The vertex a gripper descending at ``pick_xyz`` closes on.
+
+        Over the cloth, the fingers meet the top surface under their pads (a disc of :data:`FINGER_RADIUS_M` around
+        the pick point): of the triangles whose (x, y) shadow holds a point of the disc, the one highest there, and
+        of its corners the one nearest the pick point. A fold or a pucker farther beside the point is not what the
+        fingers touch first (the earlier rule took the highest vertex within the whole grasp radius, so a placement
+        of a visible corner beside a curl grasped the curl in about two placements of five: docs/stretching.md).
+        Beside the cloth (a pick at the outline), the fingers close on its edge: the nearest vertex of the top
+        layer within the grasp radius.
 
         Raises:
             GraspError: when no cloth lies within the radius.
         """
         v = self.vertices()
-        dxy = np.linalg.norm(v[:, :2] - np.asarray(pick_xyz)[:2], axis=1)
+        p = np.asarray(pick_xyz, np.float64)[:2]
+        dxy = np.linalg.norm(v[:, :2] - p, axis=1)
         near = np.flatnonzero(dxy <= self.grasp_radius_m)
         if near.size == 0:
-            p = np.asarray(pick_xyz)
+            q = np.asarray(pick_xyz)
             raise GraspError(
-                f"pick_xyz ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m: no cloth within {self.grasp_radius_m} m "
+                f"pick_xyz ({q[0]:.3f}, {q[1]:.3f}, {q[2]:.3f}) m: no cloth within {self.grasp_radius_m} m "
                 f"(nearest vertex is {dxy.min():.3f} m away)"
             )
+        tri = self.garment.triangles
+        best: tuple[float, int] | None = None
+        for offset in _FINGER_PAD:
+            under = _triangles_under(v, tri, p + offset)
+            if under is not None and (best is None or float(under[1].max()) > best[0]):
+                best = float(under[1].max()), int(under[0][np.argmax(under[1])])
+        if best is not None:
+            corners = tri[best[1]]
+            return int(corners[np.argmin(dxy[corners])])
         top = v[near, 2].max()
         layer = near[v[near, 2] >= top - 0.5 * LAYER_M]
         return int(layer[np.argmin(dxy[layer])])
@@ -269,6 +299,65 @@ class GarmentWorld:
         self.step(settle)
         slots = np.flatnonzero(self.garment.landmark_vertex == vertex)
         self.last_pick = PickPlaceResult(vertex, int(slots[0]) if slots.size else -1, steps + settle)
+
+    def pick_place_pair(
+        self, picks_xyz: np.ndarray, places_xyz: np.ndarray, lifts_m: Sequence[float], arc: bool = False
+    ) -> None:
+        """Both grippers at once: gripper ``k`` grasps the top layer at ``picks_xyz[k]`` and lays it at
+        ``places_xyz[k]`` along its own carry (:func:`carry_path`, ``lifts_m[k]`` high; a lift of 0 slides the point
+        over the table), the two moving in step and arriving together, then both release.
+
+        A garment laid out by one hand drags its other landmarks along (a stiff sheet moves as a whole); the
+        second hand takes another landmark to its own target in the same motion, which stretches the cloth between
+        them to the layout (a person laying out a towel by two corners).
+
+        Every check runs before anything moves: :meth:`Workspace.check_pick_place` of each command, both grasps
+        (and that they close on different vertices), both flown paths (:meth:`Workspace.check_path`), and the
+        grippers' distance at every waypoint (at least :attr:`Workspace.min_gripper_separation_m`).
+        The result (of gripper 0) is in :attr:`last_pick`.
+
+        Raises:
+            WorkspaceError: for a point, lift or speed outside the workspace limits, or grippers too close.
+            GraspError: when there is no cloth under a pick, or both close on the same vertex.
+        """
+        picks = np.asarray(picks_xyz, np.float64)
+        places = np.asarray(places_xyz, np.float64)
+        lifts = np.asarray(lifts_m, np.float64)
+        if picks.shape != (NUM_GRIPPERS, 3) or places.shape != (NUM_GRIPPERS, 3) or lifts.shape != (NUM_GRIPPERS,):
+            raise WorkspaceError(
+                f"pick_place_pair needs ({NUM_GRIPPERS}, 3) picks and places and {NUM_GRIPPERS} lifts, got "
+                f"{picks.shape}, {places.shape}, {lifts.shape}"
+            )
+        checked = [self.workspace.check_pick_place(picks[k], places[k], lifts[k], self.speed_mps)
+                   for k in range(NUM_GRIPPERS)]  # fmt: skip
+        vertices = [self.grasp_vertex(pick) for pick, _ in checked]
+        if vertices[0] == vertices[1]:
+            raise GraspError(f"both grippers would close on the same cloth vertex ({vertices[0]})")
+        paths = []
+        for k, ((_, place), vertex) in enumerate(zip(checked, vertices, strict=True)):
+            start = np.array(self.data.flexvert_xpos[vertex])
+            end = np.array([place[0], place[1], max(place[2], self._rest_z)])
+            paths.append(self.workspace.check_path(f"pick_place_pair path {k}", carry_path(start, end, lifts[k], arc),
+                                                   self.speed_mps))  # fmt: skip
+        gap = np.linalg.norm(paths[0] - paths[1], axis=1)
+        if gap.min() < self.workspace.min_gripper_separation_m:
+            i = int(np.argmin(gap))
+            raise WorkspaceError(
+                f"pick_place_pair: the grippers come {gap[i]:.3f} m apart at waypoint {i} "
+                f"(at least {self.workspace.min_gripper_separation_m} m)"
+            )
+        self.release()
+        for k, vertex in enumerate(vertices):
+            self.grasp(k, vertex)
+        steps, n = 0, len(paths[0])
+        for i in range(1, n):
+            targets = {k: paths[k][i] for k in range(NUM_GRIPPERS)}
+            steps += self._move_grippers(targets, self.speed_mps, dwell_s=0.1 if i == n - 1 else 0.0)
+        self.release()
+        settle = int(round(0.1 / self.physics.timestep_s))
+        self.step(settle)
+        slots = np.flatnonzero(self.garment.landmark_vertex == vertices[0])
+        self.last_pick = PickPlaceResult(vertices[0], int(slots[0]) if slots.size else -1, steps + settle)
 
     # ------------------------------------------------------------------------------------------- reset
     def reset(self, state: str = "flat", seed: int = 0, settle_s: float = 0.3, jitter: bool = False) -> None:
