@@ -12,6 +12,9 @@ Orderings (which misplaced certain landmark to place):
   the landmarks as they would be, so a placement that drags the alignment (and with it every other target) is
   avoided. Landmarks already within tolerance are never moved by either ordering.
 
+Pair placement (ours, ``pair_placement``): the second gripper takes the certain landmark with the largest error to its
+aligned target in the same motion (held in place when it is already there), so one placement does not drag the rest.
+
 Stretching: ``random`` (paper) pulls a random contour vertex ``pull_m`` away from the garment's centre;
 ``directed`` (ours) pulls the contour vertex nearest to where the aligned template expects the uncertain landmarks.
 """
