@@ -545,3 +545,46 @@ def test_a_towel_stays_one_sheet() -> None:
 
     towel = make_garment("towel", spacing_m=0.05)
     assert two_layer(towel) is towel and towel.layers == 1
+
+
+def test_garbage_pair_commands_are_refused_before_anything_moves() -> None:
+    """``pick_place_pair`` with one part made garbage (a pick, a place or a lift of one gripper, the speed, or not
+    one entry per gripper): every one raises WorkspaceError and nothing moves."""
+    from cml.robot.sim.world import GarmentWorld
+
+    w = GarmentWorld(make_garment("towel", spacing_m=0.06))
+    rng = np.random.default_rng(7)
+    try:
+        w.reset("flat", settle_s=0.0)
+        d = w.data
+        t0, cloth, mocap, eq = w.sim_time_s, w.vertices(), d.mocap_pos.copy(), d.eq_active.copy()
+        refused: dict[str, int] = {}
+        for _ in range(1000):
+            picks = [cloth[0], cloth[-1]]
+            places: list[object] = [cloth[0] + [0.0, 0.05, 0.0], cloth[-1] + [0.0, 0.05, 0.0]]
+            lifts: list[object] = [0.05, 0.0]
+            w.speed_mps = 1.0
+            bad = str(rng.choice(["pick", "place", "lift", "speed", "count"]))
+            k = int(rng.integers(2))
+            if bad == "pick":
+                picks[k] = _garbage(rng, "xyz")  # type: ignore[call-overload]
+            elif bad == "place":
+                places[k] = _garbage(rng, "xyz")
+            elif bad == "lift":
+                lifts[k] = _garbage(rng, "lift")
+            elif bad == "speed":
+                w.speed_mps = _garbage(rng, "speed")  # type: ignore[assignment]
+            else:
+                picks = rng.choice(np.array([[], [cloth[0]], [cloth[0]] * 3, "ab", None, 0.1], dtype=object))
+            with pytest.raises(WorkspaceError):
+                w.pick_place_pair(picks, places, lifts, arc=True)  # type: ignore[arg-type]
+            refused[bad] = refused.get(bad, 0) + 1
+            assert w.sim_time_s == t0 and np.array_equal(d.flexvert_xpos[: len(cloth)], cloth), (bad, picks, places)
+            assert np.array_equal(d.mocap_pos, mocap) and np.array_equal(d.eq_active, eq)
+        assert min(refused.values()) > 100, refused
+        w.speed_mps = 1.0
+        w.pick_place_pair(np.stack([cloth[0], cloth[-1]]), np.stack([cloth[0], cloth[-1]]) + [0.0, 0.05, 0.0],
+                          (0.05, 0.0), arc=True)  # fmt: skip
+        assert w.sim_time_s > t0
+    finally:
+        w.close()

@@ -6,6 +6,7 @@ thread and seeded ``numpy`` generators give bitwise-identical vertex positions a
 
 from __future__ import annotations
 
+import reprlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -58,6 +59,21 @@ def _triangles_under(
     s, t = s[idx], t[idx]
     z = (1.0 - s - t) * a[idx, 2] + s * b[idx, 2] + t * c[idx, 2]
     return idx, z
+
+
+def _per_gripper(name: str, value: object) -> list[object]:
+    """``value`` as one entry per gripper, or :class:`WorkspaceError` (the entries are checked by the caller)."""
+    try:
+        if isinstance(value, (str, bytes, Mapping)):
+            raise TypeError
+        entries = [value[k] for k in range(len(value))]  # type: ignore[index, arg-type]
+    except (TypeError, KeyError, IndexError) as e:
+        raise WorkspaceError(
+            f"{name} must hold one entry per gripper ({NUM_GRIPPERS}), got {reprlib.repr(value)}"
+        ) from e
+    if len(entries) != NUM_GRIPPERS:
+        raise WorkspaceError(f"{name} must hold one entry per gripper ({NUM_GRIPPERS}), got {len(entries)}")
+    return entries
 
 
 class GraspError(WorkspaceError):
@@ -320,16 +336,12 @@ class GarmentWorld:
             WorkspaceError: for a point, lift or speed outside the workspace limits, or grippers too close.
             GraspError: when there is no cloth under a pick, or both close on the same vertex.
         """
-        picks = np.asarray(picks_xyz, np.float64)
-        places = np.asarray(places_xyz, np.float64)
-        lifts = np.asarray(lifts_m, np.float64)
-        if picks.shape != (NUM_GRIPPERS, 3) or places.shape != (NUM_GRIPPERS, 3) or lifts.shape != (NUM_GRIPPERS,):
-            raise WorkspaceError(
-                f"pick_place_pair needs ({NUM_GRIPPERS}, 3) picks and places and {NUM_GRIPPERS} lifts, got "
-                f"{picks.shape}, {places.shape}, {lifts.shape}"
-            )
-        checked = [self.workspace.check_pick_place(picks[k], places[k], lifts[k], self.speed_mps)
+        picks = _per_gripper("picks_xyz", picks_xyz)
+        places = _per_gripper("places_xyz", places_xyz)
+        raw_lifts = _per_gripper("lifts_m", lifts_m)
+        checked = [self.workspace.check_pick_place(picks[k], places[k], raw_lifts[k], self.speed_mps)
                    for k in range(NUM_GRIPPERS)]  # fmt: skip
+        lifts = [self.workspace.check_lift(lift) for lift in raw_lifts]
         vertices = [self.grasp_vertex(pick) for pick, _ in checked]
         if vertices[0] == vertices[1]:
             raise GraspError(f"both grippers would close on the same cloth vertex ({vertices[0]})")
