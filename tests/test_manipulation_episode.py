@@ -131,3 +131,25 @@ def test_network_rows_plug_in_through_an_onnx_path(
     assert len(step.landmarks_xy_m) == 8 and all(len(p) == 2 for p in step.landmarks_xy_m)
     assert step.mode in ("place", "stretch", "success") and step.category
     assert res.outcome in ("step_limit", "success", "stalled") and not res.refused_moved
+
+
+class _OneArmedRobot:
+    """A robot without the two-handed command; observing it is an error (nothing may run)."""
+
+    workspace = Workspace()
+
+    def observe(self, camera: str = "top") -> Observation:
+        raise AssertionError("observed a robot the episode should have refused")
+
+    def pick_place(self, pick_xyz: np.ndarray, place_xyz: np.ndarray, lift_m: float = 0.1, arc: bool = False) -> None:
+        raise AssertionError("moved")
+
+
+def test_pair_placement_on_a_one_armed_robot_is_a_clear_error(
+    setup: tuple[StretchConfig, OracleConfig, dict[str, Template]],
+) -> None:
+    config, oracle, templates = setup
+    cfg = replace(config, **OURS)
+    perception = OraclePerception(oracle, cfg.view_px_per_m, np.random.default_rng(0))
+    with pytest.raises(TypeError, match="pair_placement: false"):
+        run_episode(_OneArmedRobot(), perception, templates, cfg, np.random.default_rng(0))  # type: ignore[arg-type]

@@ -174,7 +174,15 @@ def run_episode(
         rng: the policy's random stream (stochastic stretching).
         out_dir: when given, write ``step_XXX.png``, ``log.jsonl``, ``episode.json`` and ``episode.gif`` there.
         keep_frames: keep the annotated views in :attr:`EpisodeResult.frames` (always when ``out_dir`` is given).
+
+    Raises:
+        TypeError: ``pair_placement`` with a robot that has no ``pick_place_pair``, before anything moves.
     """
+    if config.pair_placement and not callable(getattr(robot, "pick_place_pair", None)):
+        raise TypeError(
+            f"pair_placement needs a robot with both hands (Robot.pick_place_pair); {type(robot).__name__} has none: "
+            "set pair_placement: false for a one-armed robot"
+        )
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
