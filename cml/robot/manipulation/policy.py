@@ -366,9 +366,18 @@ def decide(
         return Decision("stuck", None, None, -1, str(e), np.full((NUM_LANDMARKS, 2), np.nan), nan8, np.nan)
 
 
+def _finite_points(what: str, pick_xyz: object, place_xyz: object) -> tuple[np.ndarray, np.ndarray]:
+    pick = np.asarray(pick_xyz, np.float64)
+    place = np.asarray(place_xyz, np.float64)
+    if pick.shape != (3,) or place.shape != (3,) or not (np.all(np.isfinite(pick)) and np.all(np.isfinite(place))):
+        raise CommandRefused(f"{what}pick {pick.tolist()} / place {place.tolist()} must be 3 finite numbers each")
+    return pick, place
+
+
 def check_command(decision: Decision, config: StretchConfig) -> tuple[np.ndarray, np.ndarray]:
     """The policy's own limits on a ``place`` or ``stretch`` decision: finite points and a pull in
-    ``[min_pull_m, max_pull_m]``.
+    ``[min_pull_m, max_pull_m]``; for a pair placement also the partner's finite points, a pull of at most
+    ``max_pull_m`` (a held partner moves little or not at all) and a finite lift of at least 0.
 
     Returns:
         ``(pick (3,), place (3,))``.
@@ -378,20 +387,14 @@ def check_command(decision: Decision, config: StretchConfig) -> tuple[np.ndarray
     """
     if decision.mode not in ("place", "stretch", "recentre") or decision.pick_xyz is None or decision.place_xyz is None:
         raise CommandRefused(f"decision {decision.mode!r} is not a motion command")
-    pick = np.asarray(decision.pick_xyz, np.float64)
-    place = np.asarray(decision.place_xyz, np.float64)
-    if pick.shape != (3,) or place.shape != (3,) or not (np.all(np.isfinite(pick)) and np.all(np.isfinite(place))):
-        raise CommandRefused(f"pick {pick.tolist()} / place {place.tolist()} must be 3 finite numbers each")
+    pick, place = _finite_points("", decision.pick_xyz, decision.place_xyz)
     pull = float(np.linalg.norm(place[:2] - pick[:2]))
     if pull < config.min_pull_m - 1e-12 or pull > config.max_pull_m + 1e-9:
         raise CommandRefused(f"pull {pull:.3f} m outside [{config.min_pull_m}, {config.max_pull_m}] m")
     if decision.partner >= 0:
         if decision.partner_pick_xyz is None or decision.partner_place_xyz is None:
             raise CommandRefused(f"pair placement with {LANDMARK_NAMES[decision.partner]} has no partner points")
-        pj = np.asarray(decision.partner_pick_xyz, np.float64)
-        qj = np.asarray(decision.partner_place_xyz, np.float64)
-        if pj.shape != (3,) or qj.shape != (3,) or not (np.all(np.isfinite(pj)) and np.all(np.isfinite(qj))):
-            raise CommandRefused(f"partner pick {pj.tolist()} / place {qj.tolist()} must be 3 finite numbers each")
+        pj, qj = _finite_points("partner ", decision.partner_pick_xyz, decision.partner_place_xyz)
         pull_j = float(np.linalg.norm(qj[:2] - pj[:2]))
         if pull_j > config.max_pull_m + 1e-9:
             raise CommandRefused(f"partner pull {pull_j:.3f} m longer than {config.max_pull_m} m")
