@@ -1,9 +1,10 @@
 """The robot protocol shared by the simulator and the real-robot side, and the one motion check.
 
-Every motion command a robot executes (:meth:`Robot.pick_place`, :meth:`Robot.move_grippers`) goes through
-:class:`Workspace` first: a point outside the workspace box, a lift that leaves it, a speed above the limit, or
-anything that is not a well-formed command (NaN, inf, a string, a wrong shape or dtype) raises
-:class:`WorkspaceError` (a ``ValueError``) that names the offending argument *before anything moves*.
+Every motion command a robot executes (:meth:`Robot.pick_place`, :meth:`Robot.pick_place_pair`,
+:meth:`Robot.move_grippers`) goes through :class:`Workspace` first: a point outside the workspace box, a lift that
+leaves it, a speed above the limit, or anything that is not a well-formed command (NaN, inf, a string, a wrong shape
+or dtype) raises :class:`WorkspaceError` (a ``ValueError``) that names the offending argument *before anything
+moves*.
 
 Frames: world coordinates in metres, ``z`` up, the table top at ``z = 0``. Camera extrinsics map world to the
 OpenCV camera frame (``x`` right, ``y`` down, ``z`` forward); pixel coordinates have integer values at pixel
