@@ -40,25 +40,22 @@ _FINGER_PAD = FINGER_RADIUS_M * np.array(
     + [[np.cos(a), np.sin(a)] for a in np.linspace(0.0, 2 * np.pi, 12, endpoint=False)]
 )
 
-def _triangles_under(
-    vertices: np.ndarray, triangles: np.ndarray, point_xy: np.ndarray
-) -> tuple[np.ndarray, np.ndarray] | None:
-    """The triangles whose (x, y) shadow holds ``point_xy`` (indices) and the height of each at that point, or
-    ``None`` when none does."""
+def _top_triangle_under(vertices: np.ndarray, triangles: np.ndarray, points_xy: np.ndarray) -> int | None:
+    """Of the triangles whose (x, y) shadow holds one of ``points_xy`` (P, 2), the one highest at such a point (its
+    index), or ``None`` when none holds any."""
     a, b, c = (vertices[triangles[:, k]] for k in range(3))
-    e1, e2, r = b[:, :2] - a[:, :2], c[:, :2] - a[:, :2], point_xy - a[:, :2]
+    e1, e2 = b[:, :2] - a[:, :2], c[:, :2] - a[:, :2]
     det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
     ok = np.abs(det) > 1e-12
     safe = np.where(ok, det, 1.0)
-    s = (r[:, 0] * e2[:, 1] - r[:, 1] * e2[:, 0]) / safe
-    t = (e1[:, 0] * r[:, 1] - e1[:, 1] * r[:, 0]) / safe
+    r = points_xy[:, None, :] - a[None, :, :2]  # (P, T, 2)
+    s = (r[..., 0] * e2[:, 1] - r[..., 1] * e2[:, 0]) / safe
+    t = (e1[:, 0] * r[..., 1] - e1[:, 1] * r[..., 0]) / safe
     inside = ok & (s >= 0.0) & (t >= 0.0) & (s + t <= 1.0)
     if not inside.any():
         return None
-    idx = np.flatnonzero(inside)
-    s, t = s[idx], t[idx]
-    z = (1.0 - s - t) * a[idx, 2] + s * b[idx, 2] + t * c[idx, 2]
-    return idx, z
+    z = (1.0 - s - t) * a[:, 2] + s * b[:, 2] + t * c[:, 2]
+    return int(np.unravel_index(np.argmax(np.where(inside, z, -np.inf)), z.shape)[1])
 
 
 def _per_gripper(name: str, value: object) -> list[object]:
@@ -266,14 +263,9 @@ class GarmentWorld:
                 f"pick_xyz ({q[0]:.3f}, {q[1]:.3f}, {q[2]:.3f}) m: no cloth within {self.grasp_radius_m} m "
                 f"(nearest vertex is {dxy.min():.3f} m away)"
             )
-        tri = self.garment.triangles
-        best: tuple[float, int] | None = None
-        for offset in _FINGER_PAD:
-            under = _triangles_under(v, tri, p + offset)
-            if under is not None and (best is None or float(under[1].max()) > best[0]):
-                best = float(under[1].max()), int(under[0][np.argmax(under[1])])
-        if best is not None:
-            corners = tri[best[1]]
+        under = _top_triangle_under(v, self.garment.triangles, p + _FINGER_PAD)
+        if under is not None:
+            corners = self.garment.triangles[under]
             return int(corners[np.argmin(dxy[corners])])
         top = v[near, 2].max()
         layer = near[v[near, 2] >= top - 0.5 * LAYER_M]
@@ -302,19 +294,8 @@ class GarmentWorld:
         vertex = self.grasp_vertex(pick)
         # The gripper closes on the vertex where it is, which may lie above pick_xyz (a fold, a hanging garment):
         # the path actually flown is checked too, still before anything moves.
-        start = np.array(self.data.flexvert_xpos[vertex])
-        end = np.array([place[0], place[1], max(place[2], self._rest_z)])
-        path = self.workspace.check_path("pick_place path", carry_path(start, end, lift_m, arc), self.speed_mps)
-        self.release()
-        self.grasp(0, vertex)
-        steps = 0
-        for i, waypoint in enumerate(path[1:], start=1):
-            steps += self._move_grippers({0: waypoint}, self.speed_mps, dwell_s=0.1 if i == len(path) - 1 else 0.0)
-        self.release(0)
-        settle = int(round(0.1 / self.physics.timestep_s))
-        self.step(settle)
-        slots = np.flatnonzero(self.garment.landmark_vertex == vertex)
-        self.last_pick = PickPlaceResult(vertex, int(slots[0]) if slots.size else -1, steps + settle)
+        path = self._flown_path("pick_place path", vertex, place, lift_m, arc)
+        self._carry([vertex], [path])
 
     def pick_place_pair(
         self, picks_xyz: np.ndarray, places_xyz: np.ndarray, lifts_m: Sequence[float], arc: bool = False
@@ -345,12 +326,8 @@ class GarmentWorld:
         vertices = [self.grasp_vertex(pick) for pick, _ in checked]
         if vertices[0] == vertices[1]:
             raise GraspError(f"both grippers would close on the same cloth vertex ({vertices[0]})")
-        paths = []
-        for k, ((_, place), vertex) in enumerate(zip(checked, vertices, strict=True)):
-            start = np.array(self.data.flexvert_xpos[vertex])
-            end = np.array([place[0], place[1], max(place[2], self._rest_z)])
-            paths.append(self.workspace.check_path(f"pick_place_pair path {k}", carry_path(start, end, lifts[k], arc),
-                                                   self.speed_mps))  # fmt: skip
+        paths = [self._flown_path(f"pick_place_pair path {k}", vertex, place, lifts[k], arc)
+                 for k, ((_, place), vertex) in enumerate(zip(checked, vertices, strict=True))]  # fmt: skip
         gap = np.linalg.norm(paths[0] - paths[1], axis=1)
         if gap.min() < self.workspace.min_gripper_separation_m:
             i = int(np.argmin(gap))
@@ -358,12 +335,24 @@ class GarmentWorld:
                 f"pick_place_pair: the grippers come {gap[i]:.3f} m apart at waypoint {i} "
                 f"(at least {self.workspace.min_gripper_separation_m} m)"
             )
+        self._carry(vertices, paths)
+
+    def _flown_path(self, name: str, vertex: int, place: np.ndarray, lift_m: float, arc: bool) -> np.ndarray:
+        """The checked waypoints a gripper closing on ``vertex`` (where it is now) flies to lay it at ``place``
+        (its height clamped to the cloth's rest height on the table)."""
+        start = np.array(self.data.flexvert_xpos[vertex])
+        end = np.array([place[0], place[1], max(place[2], self._rest_z)])
+        return self.workspace.check_path(name, carry_path(start, end, lift_m, arc), self.speed_mps)
+
+    def _carry(self, vertices: Sequence[int], paths: Sequence[np.ndarray]) -> None:
+        """Gripper ``k`` grasps ``vertices[k]`` and flies ``paths[k]`` (checked, equally long), all in step, dwelling
+        0.1 s at the end; then all release and the cloth settles 0.1 s. Sets :attr:`last_pick` (gripper 0)."""
         self.release()
         for k, vertex in enumerate(vertices):
             self.grasp(k, vertex)
         steps, n = 0, len(paths[0])
         for i in range(1, n):
-            targets = {k: paths[k][i] for k in range(NUM_GRIPPERS)}
+            targets = {k: path[i] for k, path in enumerate(paths)}
             steps += self._move_grippers(targets, self.speed_mps, dwell_s=0.1 if i == n - 1 else 0.0)
         self.release()
         settle = int(round(0.1 / self.physics.timestep_s))
