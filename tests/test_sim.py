@@ -135,7 +135,7 @@ def test_pick_place_moves_the_grasped_landmark_to_the_target(towel_world) -> Non
 
 
 def test_the_grasp_takes_the_cloth_under_the_fingers_not_a_pucker_beside_them(towel_world) -> None:  # type: ignore[no-untyped-def]
-    """A pick at a visible corner closes on the corner even when the cloth 2-4 cm beside it stands higher (the
+    """A pick at a visible corner closes on the corner even when the cloth 2-6 cm beside it stands higher (the
     earlier rule, the highest vertex within the grasp radius, took the pucker); a layer lying over the corner is
     what the fingers meet first; beside the cloth they close on the nearest edge vertex."""
     w = towel_world
@@ -143,10 +143,16 @@ def test_the_grasp_takes_the_cloth_under_the_fingers_not_a_pucker_beside_them(to
     corner = int(w.garment.landmark_vertex[SLOT["right_hem"]])
     v = w.vertices()
     d = np.linalg.norm(v[:, :2] - v[corner, :2], axis=1)
-    puckered = v.copy()
-    puckered[np.flatnonzero((d > 0.02) & (d < w.grasp_radius_m)), 2] += 0.03
-    w.set_vertices(puckered)
-    assert w.grasp_vertex(v[corner]) == corner
+    radius, w.grasp_radius_m = w.grasp_radius_m, 0.06  # the 5 cm mesh's neighbours inside the radius
+    try:
+        puckered = v.copy()
+        beside = np.flatnonzero((d > 0.02) & (d < w.grasp_radius_m))
+        assert beside.size > 0
+        puckered[beside, 2] += 0.03
+        w.set_vertices(puckered)
+        assert w.grasp_vertex(v[corner]) == corner
+    finally:
+        w.grasp_radius_m = radius
     over = v.copy()  # a vertex from 8-12 cm away laid over the corner, 1 cm above it
     flap = int(np.flatnonzero((d > 0.08) & (d < 0.12))[0])
     over[flap] = v[corner] + [0.003, 0.003, 0.01]
