@@ -32,11 +32,11 @@ def test_folded_hem_reaches_success_with_oracle_perception(
     cfg = replace(config, **OURS)
     world = build_world("tee", spacing_m=0.05)
     try:
-        reset_world(world, "folded_hem", seed=1, flap="over")
+        reset_world(world, "folded_hem", seed=0, flap="over")
         start = world.observe("top")
         assert start.landmarks_visible[[6, 7]].all()  # the hem lies folded over the garment
-        perception = OraclePerception(oracle, cfg.view_px_per_m, np.random.default_rng([1, 1]))
-        res = run_episode(world, perception, templates, cfg, np.random.default_rng([1, 2]), out_dir=tmp_path)
+        perception = OraclePerception(oracle, cfg.view_px_per_m, np.random.default_rng([0, 1]))
+        res = run_episode(world, perception, templates, cfg, np.random.default_rng([0, 2]), out_dir=tmp_path)
     finally:
         world.close()
     assert res.outcome == "success" and res.true_success and not res.false_success

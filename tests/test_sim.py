@@ -546,6 +546,41 @@ def test_two_layer_garments_are_sewn_at_the_seams_and_open_at_the_openings(kind:
     assert len({find(v) for v in parent}) == len(OPENINGS[kind])
 
 
+def _edges_through_triangles(v: np.ndarray, triangles: np.ndarray) -> int:
+    """How many mesh edges pass through a triangle they are not part of: cloth that went through cloth."""
+    e = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
+    e = np.unique(np.sort(e, 1), axis=0)
+    p, d = v[e[:, 0]], v[e[:, 1]] - v[e[:, 0]]
+    a = v[triangles[:, 0]]
+    e1, e2 = v[triangles[:, 1]] - a, v[triangles[:, 2]] - a
+    h = np.cross(d[:, None], e2[None])  # (E, T, 3): the segment against every triangle (Moller-Trumbore)
+    det = np.einsum("etk,tk->et", h, e1)
+    inv = np.where(np.abs(det) > 1e-12, 1.0 / np.where(det == 0.0, 1.0, det), 0.0)
+    r = p[:, None] - a[None]
+    u = np.einsum("etk,etk->et", r, h) * inv
+    q = np.cross(r, e1[None])
+    w = np.einsum("ek,etk->et", d, q) * inv
+    t = np.einsum("tk,etk->et", e2, q) * inv
+    hit = (inv != 0.0) & (u > 0) & (w > 0) & (u + w < 1) & (t > 0) & (t < 1)
+    own = (e[:, 0, None, None] == triangles[None]).any(-1) | (e[:, 1, None, None] == triangles[None]).any(-1)
+    return int((hit & ~own).sum())
+
+
+@pytest.mark.parametrize("flap", ["under", "over"])
+def test_a_staged_fold_keeps_its_flap_on_its_side(flap: str) -> None:
+    # Trousers folded at the waist: the flap starts one fold diameter (3 cm) from the body and falls onto it (or
+    # the body onto it). At the plain 10 ms step part of it fell through the body (about 30 edges across it).
+    from cml.robot.manipulation.evaluate import build_world, reset_world
+
+    world = build_world("trousers")
+    try:
+        for seed in (0, 1):
+            reset_world(world, "folded_waist", seed, flap)
+            assert _edges_through_triangles(world.vertices(), world.garment.triangles) == 0, (flap, seed)
+    finally:
+        world.close()
+
+
 def test_a_towel_stays_one_sheet() -> None:
     from cml.robot.sim.garments import make_garment, two_layer
 

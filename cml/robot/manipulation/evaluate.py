@@ -69,7 +69,7 @@ def reset_world(world: GarmentWorld, state: str, seed: int, flap: str = "under",
     layer = max(LAYER_M, 2.0 * world.garment.spacing_m / np.pi)
     v = apply_folds(world.garment.vertices, folds, layer)
     world.set_vertices(v + np.array([0.0, 0.0, world.physics.radius_m + 1e-4]))
-    world.step(int(round(settle_s / world.physics.timestep_s)))
+    world.settle(settle_s)
     world.state = f"{state} (flap over)"
 
 

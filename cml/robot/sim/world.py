@@ -31,6 +31,9 @@ from cml.robot.sim.scene import (
 )
 from cml.robot.sim.states import GEOMETRIC_STATES, INITIAL_STATES, LAYER_M, geometric_state
 
+#: Physics substeps per step while a staged state settles (:meth:`GarmentWorld.settle`).
+SETTLE_SUBSTEPS = 5
+
 #: Radius of the gripper's finger pads: the disc around a pick point whose highest cloth the fingers close on
 #: (:meth:`GarmentWorld.grasp_vertex`).
 FINGER_RADIUS_M = 0.01
@@ -191,6 +194,22 @@ class GarmentWorld:
         """Advance the physics ``n`` steps."""
         for _ in range(n):
             mujoco.mj_step(self.model, self.data)
+
+    def settle(self, seconds: float, substeps: int = SETTLE_SUBSTEPS) -> None:
+        """Let the cloth fall and come to rest for ``seconds`` of physics at ``timestep / substeps``.
+
+        For staging a state whose layers start apart (a fold's flap one fold diameter, about 3 cm, above the cloth
+        below it): falling that far a layer reaches about 0.8 m/s, 8 mm per 10 ms step, twice the sheet's 4 mm
+        collision thickness, and part of it passes through the layer below (a trousers' folded legs: about 30
+        edges through the body). The finer step keeps every layer on its side.
+        """
+        m = self.model
+        dt = float(m.opt.timestep)
+        m.opt.timestep = dt / substeps
+        try:
+            self.step(int(round(seconds * substeps / dt)))
+        finally:
+            m.opt.timestep = dt
 
     # ----------------------------------------------------------------------------------------- grippers
     def grasp(self, gripper: int, vertex: int) -> None:
@@ -383,13 +402,12 @@ class GarmentWorld:
         rng = np.random.default_rng(seed)
         mujoco.mj_resetData(self.model, self.data)  # no history (warm starts, velocities) leaks into the new episode
         self.release()
-        dt = self.physics.timestep_s
         if state in GEOMETRIC_STATES:
             # A simulated fold is as round as the mesh can bend: diameter = 2 spacing / pi.
             layer = LAYER_M if settle_s == 0 else max(LAYER_M, 2.0 * self.garment.spacing_m / np.pi)
             v = geometric_state(self.garment, state, rng if jitter else None, layer_m=layer)
             self.set_vertices(v + np.array([0.0, 0.0, self._rest_z]))
-            self.step(int(round(settle_s / dt)))
+            self.settle(settle_s)
         elif state == "crumbled":
             self.crumple(rng, drops=2)
         else:
