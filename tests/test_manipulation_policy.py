@@ -179,3 +179,48 @@ def test_a_partner_in_place_is_held_and_a_bad_partner_refused(config: StretchCon
         check_command(replace(d, partner_place_xyz=np.array([np.nan, 0.0, 0.0])), cfg)
     with pytest.raises(CommandRefused, match="partner pull"):
         check_command(replace(d, partner_place_xyz=np.asarray(d.partner_pick_xyz) + [1.0, 0.0, 0.0]), cfg)
+
+
+def test_an_anchor_holds_the_garment_when_both_hands_would_pull_the_same_way(config: StretchConfig,
+                                                                            towel: Template) -> None:  # fmt: skip
+    xy = flat(towel, 0.0, (0.0, 0.0))
+    moved = xy.copy()
+    moved[[0, 1]] += [0.0, -0.1]  # both collar corners folded 10 cm towards the hem: both pull up
+    cfg = replace(config, ordering="gain", robust_alignment=True, pair_placement=True)
+    both = decide(analysis_of(cfg, moved, towel.relevant), {"none": towel}, cfg, np.random.default_rng(0), BOUNDS)
+    edges = ({0, 1}, {6, 7})  # the towel is 10 cm short: the alignment fits one edge and pulls the other's corners
+    edge = next(e for e in edges if both.landmark in e)
+    assert both.partner in edge and both.partner != both.landmark and both.partner_lift_m > 0
+    anchored = replace(cfg, pair_anchor_deg=45.0)
+    d = decide(analysis_of(anchored, moved, towel.relevant), {"none": towel}, anchored, np.random.default_rng(0),
+               BOUNDS)  # fmt: skip
+    assert d.landmark == both.landmark and d.partner not in edge  # a corner of the other edge, behind the pull
+    assert d.partner_lift_m == 0.0 and "holds" in d.reason
+    assert d.partner_pick_xyz is not None and d.partner_place_xyz is not None
+    assert np.allclose(d.partner_place_xyz, d.partner_pick_xyz)  # held still
+    check_command(d, anchored)
+    # pulls that are not parallel keep the worst partner
+    apart = xy.copy()
+    apart[0] += [-0.1, 0.0]
+    apart[7] += [0.1, 0.0]
+    d2 = decide(analysis_of(anchored, apart, towel.relevant), {"none": towel}, anchored, np.random.default_rng(0),
+                BOUNDS)  # fmt: skip
+    assert {d2.landmark, d2.partner} == {0, 7} and d2.partner_lift_m > 0
+
+
+def test_recentre_only_when_a_needed_target_is_out_of_reach(config: StretchConfig, towel: Template) -> None:
+    xy = flat(towel, 0.0, (0.34, 0.0))  # the right corners at x = 0.59, past the workspace less its margin
+    cfg = replace(config, ordering="gain", robust_alignment=True, recentre=True)
+    near = xy.copy()
+    near[6] += [0.0, -0.05]  # the left hem misplaced, its target well inside
+    d = decide(analysis_of(cfg, near, towel.relevant), {"none": towel}, cfg, np.random.default_rng(0), BOUNDS)
+    assert d.mode == "recentre"
+    blocked_only = replace(cfg, recentre_blocked_only=True)
+    d = decide(analysis_of(blocked_only, near, towel.relevant), {"none": towel}, blocked_only,
+               np.random.default_rng(0), BOUNDS)  # fmt: skip
+    assert d.mode == "place" and d.landmark == 6
+    far = xy.copy()
+    far[7] += [0.0, -0.05]  # the right hem misplaced: its target lies past the edge
+    d = decide(analysis_of(blocked_only, far, towel.relevant), {"none": towel}, blocked_only,
+               np.random.default_rng(0), BOUNDS)  # fmt: skip
+    assert d.mode == "recentre"

@@ -72,6 +72,11 @@ class StretchConfig:
             aligned target in the same motion, so the placement does not drag it off.
         pair_min_distance_m: the two landmarks of a pair placement, and the grippers along the planned carries,
             stay at least this far apart (otherwise one hand places).
+        pair_anchor_deg: when the partner would be carried within this angle of the placed landmark's pull (both
+            hands pulling the same way slide the whole garment), the other hand instead holds still the certain
+            landmark farthest behind the pull, so the pull stretches the cloth between them; 0 turns this off.
+        recentre_blocked_only: recentre only when a misplaced landmark's aligned target lies outside the workspace
+            (a garment whose remaining placements are all reachable is not dragged).
     """
 
     camera: str = "top"
@@ -105,6 +110,8 @@ class StretchConfig:
     placement_gain: float = 0.3
     pair_placement: bool = False
     pair_min_distance_m: float = 0.08
+    pair_anchor_deg: float = 0.0
+    recentre_blocked_only: bool = False
 
     def __post_init__(self) -> None:
         if self.ordering not in ORDERINGS:
@@ -119,6 +126,8 @@ class StretchConfig:
             raise ValueError("need 0 < min_pull_m <= pull_m <= max_pull_m")
         if not 0 < self.place_tolerance_m <= self.tolerance_m:
             raise ValueError("need 0 < place_tolerance_m <= tolerance_m")
+        if not 0.0 <= self.pair_anchor_deg < 180.0:
+            raise ValueError(f"pair_anchor_deg must be in [0, 180), got {self.pair_anchor_deg}")
 
 
 @dataclass(frozen=True)

@@ -117,6 +117,15 @@ def _partner(
         place_j = xy[j] + (place_j - xy[j]) * (config.max_pull_m / dist)
         dist = config.max_pull_m
     lift_j = placement_lift(dist, config, max_lift_m) if errors[j] > config.place_tolerance_m else 0.0
+    pull = place_xy - pick_xy
+    if config.pair_anchor_deg > 0 and lift_j > 0 and _angle_deg(pull, place_j - xy[j]) <= config.pair_anchor_deg:
+        # Both hands pulling the same way slide the garment as a whole (a short flap's two corners): hold the
+        # landmark farthest behind the pull still instead, so the pull stretches the cloth between the hands.
+        behind = (xy - pick_xy) @ (pull / np.linalg.norm(pull))
+        anchors = np.flatnonzero(candidates & (behind < 0))
+        if anchors.size:
+            j = int(anchors[np.argmin(behind[anchors])])
+            place_j, lift_j = xy[j], 0.0
     z = config.plane_z_m
     arc = config.place_motion == "arc"
     lift_i = placement_lift(float(np.linalg.norm(place_xy - pick_xy)), config, max_lift_m)
@@ -125,6 +134,14 @@ def _partner(
     if np.linalg.norm(path_i - path_j, axis=1).min() < config.pair_min_distance_m:
         return None
     return j, _xyz(xy[j], z), _xyz(place_j, z), lift_j
+
+
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    """The angle between two 2-D vectors, degrees (180 when one is zero)."""
+    na, nb = float(np.linalg.norm(a)), float(np.linalg.norm(b))
+    if na == 0.0 or nb == 0.0:
+        return 180.0
+    return float(np.degrees(np.arccos(np.clip(float(a @ b) / (na * nb), -1.0, 1.0))))
 
 
 def _total_error(template: Template, xy: np.ndarray, use: np.ndarray, robust: bool, inlier_m: float) -> float:
@@ -223,6 +240,14 @@ def _stretch(
     raise _NoRoom(f"no contour vertex can be pulled {config.min_pull_m} m outward inside the workspace ({reason})")
 
 
+def _blocked(aligned: np.ndarray, misplaced: np.ndarray, bounds_xy_m: tuple[np.ndarray, np.ndarray],
+             config: StretchConfig) -> bool:
+    """Whether some misplaced landmark's aligned target lies outside the workspace less the margin."""
+    lo, hi = bounds_xy_m[0] + config.edge_margin_m, bounds_xy_m[1] - config.edge_margin_m
+    targets = aligned[misplaced]
+    return bool(np.any((targets < lo) | (targets > hi)))
+
+
 def _recentre(
     analysis: Analysis,
     config: StretchConfig,
@@ -288,11 +313,12 @@ def _decide(
     errors = nan8.copy()
     errors[use] = np.linalg.norm(xy[use] - aligned[use], axis=1)
     score = float(np.mean(np.where(use, np.minimum(np.nan_to_num(errors, nan=cap), cap), cap)[rel]))
-    if config.recentre and bounds_xy_m is not None:
+    misplaced = use & (errors > config.place_tolerance_m)
+    if config.recentre and bounds_xy_m is not None and (not config.recentre_blocked_only
+                                                         or _blocked(aligned, misplaced, bounds_xy_m, config)):
         recentre = _recentre(analysis, config, aligned[rel], bounds_xy_m, errors, score)
         if recentre is not None:
             return recentre
-    misplaced = use & (errors > config.place_tolerance_m)
     placeable = misplaced.copy()
     placeable[list(skip)] = False
     if bounds_xy_m is not None:  # a landmark seen beyond the workspace's edge cannot be picked
@@ -328,7 +354,7 @@ def _decide(
     if pair is None:
         return Decision("place", _xyz(pick_xy, z), _xyz(place_xy, z), i, reason, aligned, errors, score)
     j, pick_j, place_j, lift_j = pair
-    held = "takes" if errors[j] > config.place_tolerance_m else "holds"
+    held = "takes" if lift_j > 0 else "holds"
     reason += f"; the other hand {held} {LANDMARK_NAMES[j]} (error {errors[j]:.3f} m)"
     return Decision("place", _xyz(pick_xy, z), _xyz(place_xy, z), i, reason, aligned, errors, score, j, pick_j,
                     place_j, lift_j)  # fmt: skip
