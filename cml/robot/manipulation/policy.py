@@ -84,6 +84,17 @@ def placement_lift(distance_m: float, config: StretchConfig, max_lift_m: float) 
     return min(max(config.lift_m, config.lift_per_m * distance_m), max_lift_m)
 
 
+def _inner_box(bounds_xy_m: tuple[np.ndarray, np.ndarray], config: StretchConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The workspace's (x, y) box less ``edge_margin_m`` on every side: where pulls may start and end."""
+    return bounds_xy_m[0] + config.edge_margin_m, bounds_xy_m[1] - config.edge_margin_m
+
+
+def _inside(points_xy: np.ndarray, bounds_xy_m: tuple[np.ndarray, np.ndarray], config: StretchConfig) -> np.ndarray:
+    """(N,) whether each (x, y) point lies in :func:`_inner_box` (False for a NaN point)."""
+    lo, hi = _inner_box(bounds_xy_m, config)
+    return np.all((points_xy >= lo) & (points_xy <= hi), axis=1)
+
+
 def _partner(
     xy: np.ndarray,
     aligned: np.ndarray,
@@ -105,9 +116,7 @@ def _partner(
     candidates &= np.all(np.isfinite(aligned), axis=1)
     candidates &= np.linalg.norm(xy - xy[i], axis=1) > config.pair_min_distance_m
     if bounds_xy_m is not None:
-        lo, hi = bounds_xy_m[0] + config.edge_margin_m, bounds_xy_m[1] - config.edge_margin_m
-        target = np.nan_to_num(aligned, nan=np.inf)
-        candidates &= np.all((xy >= lo) & (xy <= hi), axis=1) & np.all((target >= lo) & (target <= hi), axis=1)
+        candidates &= _inside(xy, bounds_xy_m, config) & _inside(aligned, bounds_xy_m, config)
     if not candidates.any():
         return None
     j = int(np.flatnonzero(candidates)[np.argmax(errors[candidates])])
@@ -208,8 +217,7 @@ def _stretch(
     inward = centre - contour
     contour = contour + config.grasp_inset_m * inward / np.maximum(np.linalg.norm(inward, axis=1, keepdims=True), 1e-9)
     if bounds_xy_m is not None:  # ... and only where the gripper may go
-        lo, hi = bounds_xy_m[0] + config.edge_margin_m, bounds_xy_m[1] - config.edge_margin_m
-        contour = contour[np.all((contour >= lo) & (contour <= hi), axis=1)]
+        contour = contour[_inside(contour, bounds_xy_m, config)]
     if len(contour) == 0:
         raise _NoRoom(f"no part of the outline lies inside the workspace ({reason})")
     z = config.plane_z_m
@@ -243,9 +251,7 @@ def _stretch(
 def _blocked(aligned: np.ndarray, misplaced: np.ndarray, bounds_xy_m: tuple[np.ndarray, np.ndarray],
              config: StretchConfig) -> bool:
     """Whether some misplaced landmark's aligned target lies outside the workspace less the margin."""
-    lo, hi = bounds_xy_m[0] + config.edge_margin_m, bounds_xy_m[1] - config.edge_margin_m
-    targets = aligned[misplaced]
-    return bool(np.any((targets < lo) | (targets > hi)))
+    return not bool(np.all(_inside(aligned[misplaced], bounds_xy_m, config)))
 
 
 def _recentre(
@@ -259,7 +265,7 @@ def _recentre(
     """When the aligned template reaches outside the workspace (less the margin), drag the garment by the cloth point
     nearest its centre so that the template's box is centred in the workspace (a garment that drifted to the edge
     cannot be laid out there); ``None`` when it fits."""
-    lo, hi = bounds_xy_m[0] + config.edge_margin_m, bounds_xy_m[1] - config.edge_margin_m
+    lo, hi = _inner_box(bounds_xy_m, config)
     t_lo, t_hi = targets_m.min(axis=0), targets_m.max(axis=0)
     if np.all(t_lo >= lo) and np.all(t_hi <= hi):
         return None
@@ -322,8 +328,7 @@ def _decide(
     placeable = misplaced.copy()
     placeable[list(skip)] = False
     if bounds_xy_m is not None:  # a landmark seen beyond the workspace's edge cannot be picked
-        lo, hi = bounds_xy_m[0] + config.edge_margin_m, bounds_xy_m[1] - config.edge_margin_m
-        placeable &= np.all((xy >= lo) & (xy <= hi), axis=1)
+        placeable &= _inside(xy, bounds_xy_m, config)
     if not placeable.any():
         unsure = rel & ~use
         if not unsure.any() and not misplaced.any():
