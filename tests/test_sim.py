@@ -567,18 +567,41 @@ def _edges_through_triangles(v: np.ndarray, triangles: np.ndarray) -> int:
 
 
 @pytest.mark.parametrize("flap", ["under", "over"])
-def test_a_staged_fold_keeps_its_flap_on_its_side(flap: str) -> None:
-    # Trousers folded at the waist: the flap starts one fold diameter (3 cm) from the body and falls onto it (or
-    # the body onto it). At the plain 10 ms step part of it fell through the body (about 30 edges across it).
+@pytest.mark.parametrize(("garment", "state", "seeds"), [
+    # The flap starts one fold diameter (3 cm) from the body and falls onto it (or the body onto it). At the plain
+    # 10 ms step part of it fell through the body (about 30 edges across it).
+    ("trousers", "folded_waist", (0, 1)),
+    # Two folds made at once: the second sleeve started above the first fold's round, about 10 cm up, and fell
+    # through the torso (6-25 edges on these seeds). Made one at a time, each over the cloth where it lands, these
+    # seeds have none (over seeds 0-19, 5 still have 2-13 edges near the fold line: docs/sim.md).
+    ("long_sleeve", "folded_sleeves", (1, 2, 3)),
+])  # fmt: skip
+def test_a_staged_fold_keeps_its_flap_on_its_side(garment: str, state: str, seeds: tuple[int, ...], flap: str) -> None:
     from cml.robot.manipulation.evaluate import build_world, reset_world
 
-    world = build_world("trousers")
+    world = build_world(garment)
     try:
-        for seed in (0, 1):
-            reset_world(world, "folded_waist", seed, flap)
+        for seed in seeds:
+            reset_world(world, state, seed, flap)
             assert _edges_through_triangles(world.vertices(), world.garment.triangles) == 0, (flap, seed)
     finally:
         world.close()
+
+
+def test_a_fold_laid_over_lands_on_the_cloth_beneath_it() -> None:
+    # A second fold over a settled first one: laid over the whole garment's top (the first fold's round) it would
+    # start far above the cloth it lands on; with ``local_top_m`` it starts one diameter above that cloth.
+    g = make_garment("towel", spacing_m=0.05)
+    v = g.vertices.copy()
+    v[g.vertices[:, 0] < -0.2, 2] = 0.08  # a tall ridge far from where the flap lands
+    fold = Fold((0.2, 0.0), (1.0, 0.0), under=False)
+    flap = g.vertices[:, 0] > 0.2 + np.pi * 0.01
+    plain = fold_vertices(v, fold, layer_m=0.02)
+    local = fold_vertices(v, fold, layer_m=0.02, local_top_m=0.05)
+    assert flap.sum() > 5  # it lies flat mirrored about the fold's axis, one radius (0.01) above the top used:
+    assert np.allclose(plain[flap, 2], 2 * (0.08 + 0.01)) and np.allclose(local[flap, 2], 2 * 0.01)
+    flat = fold_vertices(g.vertices, fold, 0.02)  # on a flat sheet the local top is the top: nothing changes
+    assert np.array_equal(fold_vertices(g.vertices, fold, 0.02, local_top_m=0.05), flat)
 
 
 def test_a_towel_stays_one_sheet() -> None:

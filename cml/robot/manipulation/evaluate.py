@@ -26,7 +26,7 @@ from cml.robot.manipulation.oracle import OraclePerception
 from cml.robot.manipulation.templates import Template, load_templates
 from cml.robot.sim.garments import GARMENT_TYPES, make_garment
 from cml.robot.sim.scene import CameraSpec
-from cml.robot.sim.states import LAYER_M, apply_folds, jitter_fold, state_folds
+from cml.robot.sim.states import jitter_fold, state_folds
 from cml.robot.sim.world import GarmentWorld
 
 #: The robot camera of the episodes: the simulator's ``top`` camera.
@@ -54,8 +54,8 @@ def reset_world(world: GarmentWorld, state: str, seed: int, flap: str = "under",
 
     ``flap="under"`` is the simulator's named state (the flap tucked under, its landmarks hidden); ``"over"`` makes
     the same folds with the flap laid on top (its landmarks visible, mirrored), the other reading of a folded
-    garment, built here from the simulator's public pieces exactly as :meth:`GarmentWorld.reset` builds the named
-    states (same fold lines and jitter, fold diameter ``2 * spacing / pi``, the same settling).
+    garment, staged by :meth:`GarmentWorld.stage_folds` as :meth:`GarmentWorld.reset` stages the named states (same
+    fold lines and jitter, fold diameter ``2 * spacing / pi``, one fold at a time, the same settling).
     """
     if flap not in FLAPS:
         raise ValueError(f"flap must be one of {FLAPS}, got {flap!r}")
@@ -65,11 +65,7 @@ def reset_world(world: GarmentWorld, state: str, seed: int, flap: str = "under",
         return
     world.reset("flat", seed=seed, settle_s=0.0)
     rng = np.random.default_rng(seed)
-    folds = [replace(jitter_fold(f, rng), under=False) for f in state_folds(world.garment, state)]
-    layer = max(LAYER_M, 2.0 * world.garment.spacing_m / np.pi)
-    v = apply_folds(world.garment.vertices, folds, layer)
-    world.set_vertices(v + np.array([0.0, 0.0, world.physics.radius_m + 1e-4]))
-    world.settle(settle_s)
+    world.stage_folds([replace(jitter_fold(f, rng), under=False) for f in state_folds(world.garment, state)], settle_s)
     world.state = f"{state} (flap over)"
 
 

@@ -56,7 +56,9 @@ class Fold:
     under: bool = True
 
 
-def fold_vertices(vertices: np.ndarray, fold: Fold, layer_m: float = LAYER_M) -> np.ndarray:
+def fold_vertices(
+    vertices: np.ndarray, fold: Fold, layer_m: float = LAYER_M, local_top_m: float | None = None
+) -> np.ndarray:
     """Apply one fold.
 
     The flap is wrapped around a half cylinder of radius ``layer_m / 2`` at the fold line (arc length is kept,
@@ -67,6 +69,11 @@ def fold_vertices(vertices: np.ndarray, fold: Fold, layer_m: float = LAYER_M) ->
         vertices: (N, 3) metres.
         fold: the fold line and direction.
         layer_m: stacking distance between layers (the fold's diameter).
+        local_top_m: for a flap laid over (``under=False``): lay it one ``layer_m`` above the highest cloth
+            within this distance of where it lands (its mirror image across the line), not above the highest
+            point of the whole garment. A second fold over a settled first one then starts one fold diameter
+            above the cloth it lands on, instead of above the first fold's round elsewhere (about 10 cm up for a
+            long sleeve's folded sleeves: falling that far, part of it went through the body).
 
     Returns:
         (N, 3) new positions; the lowest point keeps its height.
@@ -80,6 +87,15 @@ def fold_vertices(vertices: np.ndarray, fold: Fold, layer_m: float = LAYER_M) ->
         return v
     r = 0.5 * layer_m
     z_lo, z_hi = float(v[:, 2].min()), float(v[:, 2].max())
+    if local_top_m is not None and not fold.under and not np.all(moving):
+        landing = v[moving, :2] - 2.0 * s[moving, None] * n
+        rest = v[~moving]
+        near = np.zeros(len(rest), bool)
+        for chunk in np.array_split(np.arange(len(landing)), max(1, len(landing) // 256)):
+            d = np.linalg.norm(landing[chunk, None] - rest[None, :, :2], axis=2)
+            near |= (d <= local_top_m).any(axis=0)
+        if near.any():
+            z_hi = float(rest[near, 2].max())
     plane = z_lo - r if fold.under else z_hi + r
     sm = s[moving]
     phi = np.minimum(sm / r, np.pi)

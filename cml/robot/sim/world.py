@@ -29,7 +29,16 @@ from cml.robot.sim.scene import (
     build_assets,
     build_mjcf,
 )
-from cml.robot.sim.states import GEOMETRIC_STATES, INITIAL_STATES, LAYER_M, geometric_state
+from cml.robot.sim.states import (
+    GEOMETRIC_STATES,
+    INITIAL_STATES,
+    LAYER_M,
+    Fold,
+    fold_vertices,
+    geometric_state,
+    jitter_fold,
+    state_folds,
+)
 
 #: Physics substeps per step while a staged state settles (:meth:`GarmentWorld.settle`).
 SETTLE_SUBSTEPS = 5
@@ -389,9 +398,9 @@ class GarmentWorld:
                 grippers, which stay closed).
             seed: randomness of ``crumbled`` and of jittered folds; the same ``(state, seed)`` gives the same
                 result whatever happened before.
-            settle_s: physics time after placing a geometric state; 0 keeps exactly the analytic shape with
-                :data:`~cml.robot.sim.states.LAYER_M` layers, otherwise the folds are made as round as the mesh
-                can bend (diameter ``2 * spacing / pi``) and then settle under gravity.
+            settle_s: physics time after each fold of a geometric state; 0 keeps exactly the analytic shape with
+                :data:`~cml.robot.sim.states.LAYER_M` layers, otherwise the folds are made one at a time by
+                :meth:`stage_folds`, as round as the mesh can bend, each settling under gravity.
             jitter: shift/turn the fold lines randomly (seeded).
 
         Raises:
@@ -403,16 +412,37 @@ class GarmentWorld:
         mujoco.mj_resetData(self.model, self.data)  # no history (warm starts, velocities) leaks into the new episode
         self.release()
         if state in GEOMETRIC_STATES:
-            # A simulated fold is as round as the mesh can bend: diameter = 2 spacing / pi.
-            layer = LAYER_M if settle_s == 0 else max(LAYER_M, 2.0 * self.garment.spacing_m / np.pi)
-            v = geometric_state(self.garment, state, rng if jitter else None, layer_m=layer)
-            self.set_vertices(v + np.array([0.0, 0.0, self._rest_z]))
-            self.settle(settle_s)
+            if settle_s == 0:
+                v = geometric_state(self.garment, state, rng if jitter else None, layer_m=LAYER_M)
+                self.set_vertices(v + np.array([0.0, 0.0, self._rest_z]))
+            else:
+                folds = state_folds(self.garment, state)
+                self.stage_folds([jitter_fold(f, rng) for f in folds] if jitter else folds, settle_s)
         elif state == "crumbled":
             self.crumple(rng, drops=2)
         else:
             self.hang()
         self.state = state
+
+    def stage_folds(self, folds: Sequence[Fold], settle_s: float = 0.3) -> None:
+        """From flat, make ``folds`` one at a time, each followed by ``settle_s`` of physics (:meth:`settle`).
+
+        A simulated fold is as round as the mesh can bend (diameter ``2 * spacing / pi``, at least
+        :data:`~cml.robot.sim.states.LAYER_M`). A flap laid over lands one diameter above the cloth under where it
+        lands (``local_top_m``, one mesh spacing): made all at once, the second of two folds started above the
+        first fold's round, about 10 cm up for a long sleeve's folded sleeves, and part of it fell through the
+        body (10-14 edges through it, a cuff under the torso although the flap was laid over).
+        """
+        layer = max(LAYER_M, 2.0 * self.garment.spacing_m / np.pi)
+        lift = np.array([0.0, 0.0, self._rest_z])
+        v = self.garment.vertices
+        steps: list[Fold | None] = list(folds) or [None]  # flat: settle once
+        for fold in steps:
+            if fold is not None:
+                v = fold_vertices(v, fold, layer, local_top_m=self.garment.spacing_m)
+            self.set_vertices(v + lift)
+            self.settle(settle_s)
+            v = self.vertices() - lift
 
     def crumple(self, rng: np.random.Generator, drops: int = 1) -> None:
         """From flat: ``drops`` times grasp a random vertex, lift it 0.25-0.45 m, shift it, drop it and settle."""
