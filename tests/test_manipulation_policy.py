@@ -224,3 +224,58 @@ def test_recentre_only_when_a_needed_target_is_out_of_reach(config: StretchConfi
     d = decide(analysis_of(blocked_only, far, towel.relevant), {"none": towel}, blocked_only,
                np.random.default_rng(0), BOUNDS)  # fmt: skip
     assert d.mode == "recentre"
+
+
+def test_a_hidden_landmark_whose_target_is_out_of_reach_blocks_when_counted(config: StretchConfig,
+                                                                           towel: Template) -> None:
+    xy = flat(towel, 0.0, (0.34, 0.0))  # the right corners' targets lie past the workspace less its margin
+    xy[6] += [0.0, -0.05]  # the left hem misplaced, its target well inside
+    hidden = towel.relevant.copy()
+    hidden[7] = False  # the right hem under a fold: uncertain
+    cfg = replace(config, ordering="gain", robust_alignment=True, recentre=True, recentre_blocked_only=True)
+    d = decide(analysis_of(cfg, xy, hidden), {"none": towel}, cfg, np.random.default_rng(0), BOUNDS)
+    assert d.mode == "place" and d.landmark == 6
+    counted = replace(cfg, recentre_counts_hidden=True)
+    d = decide(analysis_of(counted, xy, hidden), {"none": towel}, counted, np.random.default_rng(0), BOUNDS)
+    assert d.mode == "recentre"
+
+
+def test_sticky_alignment_keeps_the_last_steps_reading_on_a_tie(config: StretchConfig) -> None:
+    # A skirt folded at the waist, flap laid over: the waist pair and the hem pair each fit the template on their
+    # own. Without a preference the tie goes by a sum of distances that changes from step to step; with
+    # ``sticky_alignment`` the last step's set is kept, and with it where the targets are.
+    skirt = load_templates()["Skirt"]
+    xy = flat(skirt, 0.0, (0.0, 0.0))
+    hems, waist = np.zeros(8, bool), np.zeros(8, bool)
+    hems[[6, 7]], waist[[4, 5]] = True, True
+    xy[hems] += [0.0, 0.25]
+    cfg = replace(config, ordering="gain", robust_alignment=True, sticky_alignment=True)
+    for want in (hems, waist):
+        d = decide(analysis_of(cfg, xy, skirt.relevant, "Skirt"), {"Skirt": skirt}, cfg, np.random.default_rng(0),
+                   BOUNDS, prefer_fitted=want)  # fmt: skip
+        assert d.fitted is not None and np.array_equal(d.fitted, want)
+        assert np.abs(d.aligned_m[want] - xy[want]).max() < 1e-9
+    off = replace(cfg, sticky_alignment=False)
+    first = decide(analysis_of(off, xy, skirt.relevant, "Skirt"), {"Skirt": skirt}, off, np.random.default_rng(0),
+                   BOUNDS, prefer_fitted=hems)  # fmt: skip
+    other = decide(analysis_of(off, xy, skirt.relevant, "Skirt"), {"Skirt": skirt}, off, np.random.default_rng(0),
+                   BOUNDS, prefer_fitted=waist)  # fmt: skip
+    assert first.fitted is not None and np.array_equal(first.fitted, other.fitted)  # ignored when off
+
+
+def test_hold_nearest_holds_the_cloth_the_pull_drags(config: StretchConfig, towel: Template) -> None:
+    xy = flat(towel, 0.0, (0.0, 0.0))
+    xy[7] += [0.0, 0.12]  # right_hem folded up: the only landmark to place
+    xy[0] += [0.006, 0.0]  # the diagonal corner is in place but has the largest of the small errors
+    cfg = replace(config, ordering="gain", robust_alignment=True, pair_placement=True)
+    d = decide(analysis_of(cfg, xy, towel.relevant), {"none": towel}, cfg, np.random.default_rng(0), BOUNDS)
+    assert d.landmark == 7 and d.partner == 0 and d.partner_lift_m == 0.0  # held: the largest error
+    others = np.array([0, 1, 6])
+    nearest = int(others[np.argmin(np.linalg.norm(xy[others] - xy[7], axis=1))])
+    near = replace(cfg, pair_hold_nearest=True)
+    d = decide(analysis_of(near, xy, towel.relevant), {"none": towel}, near, np.random.default_rng(0), BOUNDS)
+    assert d.landmark == 7 and d.partner == nearest != 0 and d.partner_lift_m == 0.0
+    assert d.partner_pick_xyz is not None and np.allclose(d.partner_pick_xyz[:2], xy[nearest])
+    xy[6] += [0.0, 0.06]  # another landmark needs placing: it is taken along, whatever is nearest
+    d = decide(analysis_of(near, xy, towel.relevant), {"none": towel}, near, np.random.default_rng(0), BOUNDS)
+    assert d.partner in (6, 7) and d.partner != d.landmark and d.partner_lift_m > 0

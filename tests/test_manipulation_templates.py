@@ -12,6 +12,7 @@ from cml.data.tables import NUM_LANDMARKS
 from cml.robot.manipulation.templates import (
     align_template,
     fit_rigid,
+    fit_template,
     load_templates,
     read_template,
     template_errors,
@@ -79,3 +80,27 @@ def test_robust_alignment_ignores_one_misplaced_landmark() -> None:
     assert np.nanmax(np.delete(robust, 2)) < 1e-9  # the others are exactly in place
     assert robust[2] == pytest.approx(0.25, abs=1e-9)
     assert np.nanmax(np.delete(plain, 2)) > 0.02  # plain least squares spreads the error over all of them
+
+
+def test_an_alignment_tie_goes_to_the_preferred_set() -> None:
+    # A skirt folded at the waist: its waist pair fits the template, and so does its hem pair on its own (the flap
+    # moved rigidly). Both fits have two agreeing landmarks; ``prefer`` decides, and the fitted set is returned.
+    t = load_templates()["Skirt"]
+    garment = t.points_m.copy()
+    hems = np.zeros(NUM_LANDMARKS, bool)
+    hems[[6, 7]] = True
+    waist = np.zeros(NUM_LANDMARKS, bool)
+    waist[[4, 5]] = True
+    garment[hems] = rigid(t.points_m[hems], 0.1, (0.0, 0.3))
+    for want in (hems, waist):
+        aligned, fitted = fit_template(t, garment, t.relevant, robust=True, prefer=want)
+        assert np.array_equal(fitted, want)
+        assert np.abs(aligned[want] - garment[want]).max() < 1e-9  # the preferred pair is exactly in place
+        assert np.abs(aligned[~want & t.relevant] - garment[~want & t.relevant]).max() > 0.2
+    plain, fitted = fit_template(t, garment, t.relevant, robust=True)
+    assert fitted.sum() == 2
+    assert np.array_equal(plain, align_template(t, garment, t.relevant, robust=True), equal_nan=True)
+    more = garment.copy()
+    more[7] += [0.2, 0.0]  # now only the waist pair agrees: a preference for the hems cannot outvote it
+    _, fitted = fit_template(t, more, t.relevant, robust=True, prefer=hems)
+    assert np.array_equal(fitted, waist)

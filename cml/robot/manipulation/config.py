@@ -77,6 +77,15 @@ class StretchConfig:
             landmark farthest behind the pull, so the pull stretches the cloth between them; 0 turns this off.
         recentre_blocked_only: recentre only when a misplaced landmark's aligned target lies outside the workspace
             (a garment whose remaining placements are all reachable is not dragged).
+        recentre_counts_hidden: with ``recentre_blocked_only``, an uncertain (hidden) relevant landmark whose
+            aligned target lies outside the workspace blocks too: once stretching has uncovered it, it must be
+            placed there.
+        sticky_alignment: with ``robust_alignment``, when two landmark sets fit the template equally well (as many
+            landmarks agree), keep the set the last step aligned to, so the targets do not flip between two
+            readings from one step to the next (a skirt folded at the waist: its waist pair or its hem pair).
+        pair_hold_nearest: in a pair placement where every other certain landmark is already in place, the second
+            hand holds the one nearest the landmark being placed (the cloth the pull would drag: a sleeve's pull
+            drags its shoulder's collar) instead of the one with the largest error.
     """
 
     camera: str = "top"
@@ -112,6 +121,9 @@ class StretchConfig:
     pair_min_distance_m: float = 0.08
     pair_anchor_deg: float = 0.0
     recentre_blocked_only: bool = False
+    recentre_counts_hidden: bool = False
+    sticky_alignment: bool = False
+    pair_hold_nearest: bool = False
 
     def __post_init__(self) -> None:
         if self.ordering not in ORDERINGS:

@@ -199,18 +199,20 @@ def run_episode(
     refused_moved = False
     skip: set[int] = set()
     last_place: tuple[int, float] | None = None  # the landmark placed last and its error before
+    fitted: np.ndarray | None = None  # the landmarks the last step's template was aligned to
     bounds = (np.asarray(ws.min_xyz_m[:2], np.float64), np.asarray(ws.max_xyz_m[:2], np.float64))
     for step in range(config.max_steps + 1):
         obs = robot.observe(config.camera)
         t0 = time.perf_counter()
         analysis = analyse(obs, perception, config)
         t1 = time.perf_counter()
-        decision = decide(analysis, templates, config, rng, bounds, frozenset(skip), ws.max_lift_m)
+        decision = decide(analysis, templates, config, rng, bounds, frozenset(skip), ws.max_lift_m, fitted)
         if last_place is not None and config.skip_failed_placements and decision.mode == "place":
             k, error_before = last_place
             if decision.landmark == k and not decision.errors_m[k] <= (1 - config.placement_gain) * error_before:
                 skip.add(k)  # the last placement of this landmark did not bring it closer: do something else
-                decision = decide(analysis, templates, config, rng, bounds, frozenset(skip), ws.max_lift_m)
+                decision = decide(analysis, templates, config, rng, bounds, frozenset(skip), ws.max_lift_m, fitted)
+        fitted = decision.fitted
         last_place = None
         t2 = time.perf_counter()
         te = true_errors(obs, templates)

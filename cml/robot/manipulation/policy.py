@@ -22,7 +22,7 @@ Stretching: ``random`` (paper) pulls a random contour vertex ``pull_m`` away fro
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -30,7 +30,7 @@ from cml.data.tables import LANDMARK_NAMES, NUM_LANDMARKS
 from cml.robot.interface import carry_path
 from cml.robot.manipulation.analysis import Analysis
 from cml.robot.manipulation.config import StretchConfig
-from cml.robot.manipulation.templates import Template, align_template
+from cml.robot.manipulation.templates import Template, align_template, fit_template
 
 MODES: tuple[str, ...] = ("place", "stretch", "recentre", "success", "lost", "stuck")
 
@@ -58,6 +58,8 @@ class Decision:
         partner_pick_xyz: (3,) where the second gripper grasps, or ``None``.
         partner_place_xyz: (3,) where it lays the partner down, or ``None``.
         partner_lift_m: the partner's carry height (0: held and slid over the table to its target).
+        fitted: (8,) bool, the landmarks the template was aligned to (``None`` when it was not aligned); with
+            ``sticky_alignment`` the next step prefers the same set on a tie.
     """
 
     mode: str
@@ -72,6 +74,7 @@ class Decision:
     partner_pick_xyz: np.ndarray | None = None
     partner_place_xyz: np.ndarray | None = None
     partner_lift_m: float = 0.0
+    fitted: np.ndarray | None = None
 
 
 def _xyz(xy: np.ndarray, z: float) -> np.ndarray:
@@ -108,9 +111,9 @@ def _partner(
     max_lift_m: float,
 ) -> tuple[int, np.ndarray, np.ndarray, float] | None:
     """The second hand of a pair placement: the certain relevant landmark other than ``i`` with the largest
-    believed error whose point and target lie inside the workspace, at least ``pair_min_distance_m`` from ``i``,
-    and whose planned carry keeps that distance from ``i``'s at every waypoint; ``(j, pick, place, lift)`` or
-    ``None``."""
+    believed error (with ``pair_hold_nearest``, when none needs placing, the nearest to ``i``) whose point and target
+    lie inside the workspace, at least ``pair_min_distance_m`` from ``i``, and whose planned carry keeps that
+    distance from ``i``'s at every waypoint; ``(j, pick, place, lift)`` or ``None``."""
     candidates = use.copy()
     candidates[i] = False
     candidates &= np.all(np.isfinite(aligned), axis=1)
@@ -120,6 +123,9 @@ def _partner(
     if not candidates.any():
         return None
     j = int(np.flatnonzero(candidates)[np.argmax(errors[candidates])])
+    if config.pair_hold_nearest and not errors[j] > config.place_tolerance_m:
+        # Every other landmark is in place: hold the one the pull would drag most, the nearest.
+        j = int(np.flatnonzero(candidates)[np.argmin(np.linalg.norm(xy[candidates] - xy[i], axis=1))])
     place_j = aligned[j]
     dist = float(np.linalg.norm(place_j - xy[j]))
     if dist > config.max_pull_m:
@@ -250,7 +256,7 @@ def _stretch(
 
 def _blocked(aligned: np.ndarray, misplaced: np.ndarray, bounds_xy_m: tuple[np.ndarray, np.ndarray],
              config: StretchConfig) -> bool:
-    """Whether some misplaced landmark's aligned target lies outside the workspace less the margin."""
+    """Whether some ``misplaced`` (8,) landmark's aligned target lies outside the workspace less the margin."""
     return not bool(np.all(_inside(aligned[misplaced], bounds_xy_m, config)))
 
 
@@ -295,6 +301,7 @@ def _decide(
     bounds_xy_m: tuple[np.ndarray, np.ndarray] | None,
     skip: frozenset[int],
     max_lift_m: float,
+    prefer_fitted: np.ndarray | None,
 ) -> Decision:
     nan8 = np.full(NUM_LANDMARKS, np.nan)
     nan82 = np.full((NUM_LANDMARKS, 2), np.nan)
@@ -314,14 +321,35 @@ def _decide(
         pick, place, reason = _stretch(analysis, config, rng, np.zeros((0, 2)), f"{int(use.sum())} certain landmarks",
                                        bounds_xy_m)
         return Decision("stretch", pick, place, -1, reason, nan82, nan8, score)
+    aligned, fitted = fit_template(template, analysis.landmarks_xy_m, use, config.robust_alignment,
+                                   config.tolerance_m, prefer_fitted if config.sticky_alignment else None)
+    decision = _act(analysis, template, config, rng, bounds_xy_m, skip, max_lift_m, use, aligned)
+    return replace(decision, fitted=fitted)
+
+
+def _act(
+    analysis: Analysis,
+    template: Template,
+    config: StretchConfig,
+    rng: np.random.Generator,
+    bounds_xy_m: tuple[np.ndarray, np.ndarray] | None,
+    skip: frozenset[int],
+    max_lift_m: float,
+    use: np.ndarray,
+    aligned: np.ndarray,
+) -> Decision:
+    """The decision once the template is aligned to the certain landmarks ``use``."""
+    nan8 = np.full(NUM_LANDMARKS, np.nan)
+    rel = template.relevant
+    cap = config.pull_m
     xy = analysis.landmarks_xy_m
-    aligned = align_template(template, xy, use, config.robust_alignment, config.tolerance_m)
     errors = nan8.copy()
     errors[use] = np.linalg.norm(xy[use] - aligned[use], axis=1)
     score = float(np.mean(np.where(use, np.minimum(np.nan_to_num(errors, nan=cap), cap), cap)[rel]))
     misplaced = use & (errors > config.place_tolerance_m)
+    needed = misplaced | (rel & ~use) if config.recentre_counts_hidden else misplaced
     if config.recentre and bounds_xy_m is not None and (not config.recentre_blocked_only
-                                                         or _blocked(aligned, misplaced, bounds_xy_m, config)):
+                                                         or _blocked(aligned, needed, bounds_xy_m, config)):
         recentre = _recentre(analysis, config, aligned[rel], bounds_xy_m, errors, score)
         if recentre is not None:
             return recentre
@@ -373,6 +401,7 @@ def decide(
     bounds_xy_m: tuple[np.ndarray, np.ndarray] | None = None,
     skip: frozenset[int] = frozenset(),
     max_lift_m: float = 0.5,
+    prefer_fitted: np.ndarray | None = None,
 ) -> Decision:
     """One manipulation decision (see the module docstring).
 
@@ -386,12 +415,14 @@ def decide(
         skip: landmarks not to place now (with ``skip_failed_placements``: those whose last placement did not
             move them); they are treated like uncertain ones.
         max_lift_m: the highest carry the robot allows (its workspace's ``max_lift_m``).
+        prefer_fitted: the last step's :attr:`Decision.fitted`, preferred on an alignment tie with
+            ``sticky_alignment``.
 
     Returns:
         The decision; mode ``stuck`` when no pull fits inside the workspace.
     """
     try:
-        return _decide(analysis, templates, config, rng, bounds_xy_m, skip, max_lift_m)
+        return _decide(analysis, templates, config, rng, bounds_xy_m, skip, max_lift_m, prefer_fitted)
     except _NoRoom as e:
         nan8 = np.full(NUM_LANDMARKS, np.nan)
         return Decision("stuck", None, None, -1, str(e), np.full((NUM_LANDMARKS, 2), np.nan), nan8, np.nan)

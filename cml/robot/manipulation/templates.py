@@ -143,7 +143,19 @@ def fit_rigid(src_m: np.ndarray, dst_m: np.ndarray) -> tuple[np.ndarray, np.ndar
 def align_template(
     template: Template, observed_xy_m: np.ndarray, use: np.ndarray, robust: bool = False, inlier_m: float = 0.03
 ) -> np.ndarray:
-    """The template moved rigidly onto the observed landmarks.
+    """The template moved rigidly onto the observed landmarks: :func:`fit_template`'s (8, 2) targets."""
+    return fit_template(template, observed_xy_m, use, robust, inlier_m)[0]
+
+
+def fit_template(
+    template: Template,
+    observed_xy_m: np.ndarray,
+    use: np.ndarray,
+    robust: bool = False,
+    inlier_m: float = 0.03,
+    prefer: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The template moved rigidly onto the observed landmarks, and the landmarks it was fitted to.
 
     Args:
         template: the category's template.
@@ -154,9 +166,14 @@ def align_template(
             distances), and it is refitted to those landmarks. Misplaced or misdetected landmarks then do not drag
             the targets of the ones in place.
         inlier_m: the agreement distance of ``robust``.
+        prefer: (8,) bool, with ``robust``: among the fits with the most agreeing landmarks, one that agrees on
+            exactly these wins before the sum of distances is compared (a caller passes the last fit's set, so
+            that two equally good readings, e.g. a skirt folded at the waist fitted to its waist or to its hem,
+            do not alternate from one step to the next).
 
     Returns:
-        (8, 2) where the template puts every landmark it has (NaN rows for the others).
+        ``(aligned, fitted)``: (8, 2) where the template puts every landmark it has (NaN rows for the others), and
+        (8,) bool, the landmarks the final fit was made to.
 
     Raises:
         ValueError: when fewer than 2 usable landmarks remain.
@@ -165,23 +182,29 @@ def align_template(
     sel = np.asarray(use, bool) & template.relevant & np.all(np.isfinite(obs), axis=1)
     if sel.sum() < 2:
         raise ValueError(f"align_template: {int(sel.sum())} usable landmarks, need 2")
+    idx = np.flatnonzero(sel)
     src, dst = template.points_m[sel], obs[sel]
     r, t = fit_rigid(src, dst)
+    fitted = sel.copy()
     if robust and len(src) >= 3:
-        best: tuple[int, float] = (-1, np.inf)
+        wanted = None if prefer is None else np.asarray(prefer, bool)[idx]
+        best: tuple[int, int, float] = (-1, 0, -np.inf)
         for size in range(2, len(src) + 1):
             for subset in itertools.combinations(range(len(src)), size):
                 rs, ts = fit_rigid(src[list(subset)], dst[list(subset)])
                 res = np.linalg.norm(src @ rs.T + ts - dst, axis=1)
                 inl = res <= inlier_m
-                key = (int(inl.sum()), -float(res[inl].sum()))
-                if key > (best[0], -best[1]) and inl.sum() >= 2:
-                    best = (key[0], -key[1])
+                same = int(wanted is not None and np.array_equal(inl, wanted))
+                key = (int(inl.sum()), same, -float(res[inl].sum()))
+                if key > best and inl.sum() >= 2:
+                    best = key
                     r, t = fit_rigid(src[inl], dst[inl])
+                    fitted = np.zeros(NUM_LANDMARKS, bool)
+                    fitted[idx[inl]] = True
     out = np.full((NUM_LANDMARKS, 2), np.nan)
     rel = template.relevant
     out[rel] = template.points_m[rel] @ r.T + t
-    return out
+    return out, fitted
 
 
 def template_errors(template: Template, observed_xy_m: np.ndarray, use: np.ndarray | None = None) -> np.ndarray:
