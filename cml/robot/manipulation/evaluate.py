@@ -128,7 +128,8 @@ class RunSpec:
 
 PAPER = {"ordering": "paper", "stretch": "random", "robust_alignment": False}
 OURS = {"ordering": "gain", "stretch": "directed", "robust_alignment": True, "skip_failed_placements": True,
-        "recentre": True, "recentre_blocked_only": True, "pair_placement": True}
+        "recentre": True, "recentre_blocked_only": True, "recentre_counts_hidden": True, "sticky_alignment": True,
+        "pair_placement": True}
 
 
 def default_runs(network: bool, classification_error: float = 0.2,
