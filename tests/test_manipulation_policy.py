@@ -279,3 +279,22 @@ def test_hold_nearest_holds_the_cloth_the_pull_drags(config: StretchConfig, towe
     xy[6] += [0.0, 0.06]  # another landmark needs placing: it is taken along, whatever is nearest
     d = decide(analysis_of(near, xy, towel.relevant), {"none": towel}, near, np.random.default_rng(0), BOUNDS)
     assert d.partner in (6, 7) and d.partner != d.landmark and d.partner_lift_m > 0
+
+
+def test_a_directed_pull_cut_short_by_the_edge_gives_way_to_a_random_one(config: StretchConfig,
+                                                                         towel: Template) -> None:
+    xy = flat(towel, 0.0, (0.0, 0.0))
+    top = float(np.nanmax(xy[:, 1]))
+    xy[:, 1] += 0.6 - config.edge_margin_m - top - 0.005  # the far (top) side 5 mm short of the edge less its margin
+    certain = towel.relevant.copy()
+    certain[[6, 7]] = False  # the hem hidden: the directed pull would drag the top side further up
+    a = analysis_of(config, xy, certain)
+    cut = decide(a, {"none": towel}, replace(config, stretch="directed"), np.random.default_rng(0), BOUNDS)
+    assert cut.mode == "stretch" and cut.reason.startswith("directed stretching (kept inside the workspace")
+    share = replace(config, stretch="directed", directed_min_share=0.5)
+    d = decide(a, {"none": towel}, share, np.random.default_rng(0), BOUNDS)
+    assert d.mode == "stretch" and d.reason.startswith("random stretching")
+    assert "no room for a directed pull" in d.reason
+    assert np.linalg.norm(d.place_xyz[:2] - d.pick_xyz[:2]) >= config.min_pull_m  # type: ignore[index]
+    with pytest.raises(ValueError, match="directed_min_share"):
+        replace(config, directed_min_share=1.5)

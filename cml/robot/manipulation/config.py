@@ -86,6 +86,9 @@ class StretchConfig:
         pair_hold_nearest: in a pair placement where every other certain landmark is already in place, the second
             hand holds the one nearest the landmark being placed (the cloth the pull would drag: a sleeve's pull
             drags its shoulder's collar) instead of the one with the largest error.
+        directed_min_share: a directed stretch that the workspace's edge cuts to less than this share of ``pull_m``
+            gives way to a random one (the garment's far side already at the edge: a 1 cm pull changes nothing);
+            0 keeps any pull of at least ``min_pull_m``.
     """
 
     camera: str = "top"
@@ -124,6 +127,7 @@ class StretchConfig:
     recentre_counts_hidden: bool = False
     sticky_alignment: bool = False
     pair_hold_nearest: bool = False
+    directed_min_share: float = 0.0
 
     def __post_init__(self) -> None:
         if self.ordering not in ORDERINGS:
@@ -138,6 +142,8 @@ class StretchConfig:
             raise ValueError("need 0 < min_pull_m <= pull_m <= max_pull_m")
         if not 0 < self.place_tolerance_m <= self.tolerance_m:
             raise ValueError("need 0 < place_tolerance_m <= tolerance_m")
+        if not 0.0 <= self.directed_min_share <= 1.0:
+            raise ValueError(f"directed_min_share must be in [0, 1], got {self.directed_min_share}")
         if not 0.0 <= self.pair_anchor_deg < 180.0:
             raise ValueError(f"pair_anchor_deg must be in [0, 180), got {self.pair_anchor_deg}")
 

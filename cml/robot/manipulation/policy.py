@@ -240,7 +240,7 @@ def _stretch(
             far = along >= np.quantile(along, 0.9)
             i = int(np.flatnonzero(far)[np.argmin(across[far])])
             end, note = _clip_pull(contour[i], contour[i] + config.pull_m * u, bounds_xy_m, config.edge_margin_m)
-            if np.linalg.norm(end - contour[i]) >= config.min_pull_m:
+            if np.linalg.norm(end - contour[i]) >= max(config.min_pull_m, config.directed_min_share * config.pull_m):
                 return _xyz(contour[i], z), _xyz(end, z), f"directed stretching{note}: {reason}"
             reason += "; no room for a directed pull"
     for i in rng.permutation(len(contour))[:50]:
