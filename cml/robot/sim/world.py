@@ -431,7 +431,8 @@ class GarmentWorld:
         :data:`~cml.robot.sim.states.LAYER_M`). A flap laid over lands one diameter above the cloth under where it
         lands (``local_top_m``, one mesh spacing): made all at once, the second of two folds started above the
         first fold's round, about 10 cm up for a long sleeve's folded sleeves, and part of it fell through the
-        body (10-14 edges through it, a cuff under the torso although the flap was laid over).
+        body (6-22 mesh edges through it on 19 of seeds 0-19, a cuff under the torso although the flap was laid
+        over; one at a time: 5 of 20 with 2-13, docs/sim.md).
         """
         layer = max(LAYER_M, 2.0 * self.garment.spacing_m / np.pi)
         lift = np.array([0.0, 0.0, self._rest_z])
