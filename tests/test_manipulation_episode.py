@@ -52,6 +52,26 @@ def test_folded_hem_reaches_success_with_oracle_perception(
     assert (tmp_path / "episode.gif").read_bytes()[:6] == b"GIF89a"
 
 
+def test_a_short_flap_opens_in_one_two_hand_carry_at_the_episodes_speed() -> None:
+    """A towel's hem folded over (a 7.5 cm flap): both hem corners carried along the arc to where they lie flat open
+    the flap and leave the rest of the towel in place. At 1 m/s the soft grasp trails the gripper by about 4 cm and
+    the carry dragged the whole towel instead (its top corners 10-16 cm off, docs/stretching.md)."""
+    world = build_world("towel", spacing_m=0.05)
+    try:
+        world.reset("flat", seed=0)
+        flat = world.landmarks_xyz()
+        reset_world(world, "folded_hem", seed=100, flap="over")
+        lm = world.landmarks_xyz()
+        rel = np.flatnonzero(np.isfinite(flat[:, 0]))
+        flap = rel[np.linalg.norm(lm[rel, :2] - flat[rel, :2], axis=1) > 0.05]
+        assert list(flap) == [6, 7]  # the hem corners lie folded over, the top corners flat
+        world.pick_place_pair(lm[flap], flat[flap], [0.08, 0.08], arc=True)
+        after = world.landmarks_xyz()
+    finally:
+        world.close()
+    assert np.linalg.norm(after[rel, :2] - flat[rel, :2], axis=1).max() < 0.01
+
+
 def test_sim_named_folded_hem_hides_the_hem_and_the_policy_does_not_stop(
     setup: tuple[StretchConfig, OracleConfig, dict[str, Template]],
 ) -> None:

@@ -15,7 +15,14 @@ from cml.errors import run_cli
 from cml.robot.manipulation.analysis import analyse
 from cml.robot.manipulation.config import OracleConfig, StretchConfig, load_config
 from cml.robot.manipulation.episode import EpisodeResult, run_episode
-from cml.robot.manipulation.evaluate import FLAPS, build_world, episode_stream, make_perception, reset_world
+from cml.robot.manipulation.evaluate import (
+    EPISODE_SPEED_MPS,
+    FLAPS,
+    build_world,
+    episode_stream,
+    make_perception,
+    reset_world,
+)
 from cml.robot.manipulation.oracle import OraclePerception, category_name
 from cml.robot.manipulation.templates import Template, load_templates, template_from_landmarks, write_template
 
@@ -31,10 +38,11 @@ def manipulate(
     onnx: str | Path | None = None,
     spacing_m: float = 0.05,
     flap: str = "under",
+    speed_mps: float = EPISODE_SPEED_MPS,
 ) -> list[EpisodeResult]:
     """Run one episode per seed of ``garment`` from ``state``; each writes ``out_dir/<garment>_<state>_<seed>``."""
     results = []
-    world = build_world(garment, spacing_m)
+    world = build_world(garment, spacing_m, speed_mps=speed_mps)
     try:
         for seed in seeds:
             reset_world(world, state, seed, flap)
@@ -81,6 +89,7 @@ def manipulate_main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--flap", default="under", choices=FLAPS, help="folded states: flap tucked under or laid over")
     p.add_argument("--onnx", type=Path, default=None, help="perception network (default: oracle perception)")
     p.add_argument("--templates", type=Path, default=None, help="template folder (default: the shipped ones)")
+    p.add_argument("--speed", type=float, default=EPISODE_SPEED_MPS, help="gripper speed of the carries, m/s")
     _common(p)
     args = p.parse_args(argv)
 
@@ -89,7 +98,7 @@ def manipulate_main(argv: Sequence[str] | None = None) -> int:
         config, oracle = load_config(args.config, pol, ora)
         templates = load_templates(args.templates)
         results = manipulate(args.garment, args.state, args.seeds, args.out, config, oracle, templates, args.onnx,
-                             args.spacing, args.flap)  # fmt: skip
+                             args.spacing, args.flap, args.speed)  # fmt: skip
         (args.out / "summary.json").write_text(json.dumps([r.summary() for r in results], indent=1))
         return 0
 

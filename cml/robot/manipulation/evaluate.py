@@ -39,11 +39,20 @@ TOP_CAMERA = CameraSpec("top", (0.0, 0.0, 1.45), (0.0, 0.0, 0.0), 45.0)
 EPISODE_WORKSPACE = Workspace(min_xyz_m=(-0.6, -0.6, -0.01))
 
 
-def build_world(garment: str, spacing_m: float = 0.05, camera: CameraSpec = TOP_CAMERA) -> GarmentWorld:
-    """A garment world with only the robot camera, :data:`EPISODE_WORKSPACE` and a 4 cm grasp radius (the 5 cm
-    mesh leaves outline points up to 3.3 cm from the nearest vertex)."""
+#: The gripper speed of the episodes' pick-and-place carries, m/s: a speed the simulator resolves. At the 10 ms
+#: physics step the soft grasp (its time constant 20 ms, the shortest the step allows) trails a gripper by about
+#: ``2 * speed * 0.02 s``: 4 cm at the world's default 1 m/s, where a towel's folded-over 7.5 cm flap lifted by its
+#: corners dragged the whole towel along instead of opening (docs/stretching.md, rule 18); at 0.25 m/s about 1 cm,
+#: and the outcomes of the grid's episodes no longer change going slower (0.1 m/s).
+EPISODE_SPEED_MPS = 0.25
+
+
+def build_world(garment: str, spacing_m: float = 0.05, camera: CameraSpec = TOP_CAMERA,
+                speed_mps: float = EPISODE_SPEED_MPS) -> GarmentWorld:  # fmt: skip
+    """A garment world with only the robot camera, :data:`EPISODE_WORKSPACE`, a 4 cm grasp radius (the 5 cm
+    mesh leaves outline points up to 3.3 cm from the nearest vertex) and carries at ``speed_mps``."""
     return GarmentWorld(make_garment(garment, spacing_m=spacing_m), cameras=(camera,), workspace=EPISODE_WORKSPACE,
-                        grasp_radius_m=0.04)  # fmt: skip
+                        grasp_radius_m=0.04, speed_mps=speed_mps)  # fmt: skip
 
 
 FLAPS: tuple[str, ...] = ("under", "over")
@@ -182,12 +191,13 @@ def run_grid(
     onnx: str | Path | None = None,
     spacing_m: float = 0.05,
     progress: bool = True,
+    speed_mps: float = EPISODE_SPEED_MPS,
 ) -> list[dict[str, Any]]:
     """Every run x state x garment x seed; one record per episode (see :class:`EpisodeResult`)."""
     records: list[dict[str, Any]] = []
     garments = sorted({g for gs in grid.values() for g in gs}, key=lambda g: list(GARMENT_TYPES).index(g))
     for garment in garments:
-        world = build_world(garment, spacing_m)
+        world = build_world(garment, spacing_m, speed_mps=speed_mps)
         try:
             for state, applies in grid.items():
                 if garment not in applies:
@@ -322,6 +332,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="YAML {policy: {...}} for the network's rows only: its certainty limits "
                         "(python -m cml.robot.manipulation.calibrate writes one)")
     p.add_argument("--spacing", type=float, default=0.05, help="garment mesh spacing, metres")
+    p.add_argument("--speed", type=float, default=EPISODE_SPEED_MPS, help="gripper speed of the carries, m/s")
     p.add_argument("--quiet", action="store_true")
     args = p.parse_args(argv)
 
@@ -337,7 +348,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             runs = [r for r in runs if r.name in args.runs]
         grid = {s: tuple(g for g in GRID[s] if g in args.garments) for s in args.states}
         records = run_grid(runs, grid, args.seeds, config, oracle, templates, args.onnx, args.spacing,
-                           progress=not args.quiet)  # fmt: skip
+                           progress=not args.quiet, speed_mps=args.speed)  # fmt: skip
         wall = time.perf_counter() - t0
         args.out.mkdir(parents=True, exist_ok=True)
         with (args.out / "episodes.jsonl").open("w") as f:
@@ -345,6 +356,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f.write(json.dumps(r) + "\n")
         text = render_tables(records, runs)
         text += (f"\n{len(records)} episodes, seeds {args.seeds}, mesh spacing {args.spacing} m, "
+                 f"carries at {args.speed} m/s, "
                  f"wall time {wall:.0f} s ({wall / max(len(records), 1):.1f} s per episode)\n")  # fmt: skip
         (args.out / "tables.md").write_text(text)
         print(text)
