@@ -47,18 +47,20 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seeds", type=int, nargs="+", required=True)
     parser.add_argument("--out", type=Path, default=Path("outputs/ablation"))
+    parser.add_argument("--speed", type=float, default=E.EPISODE_SPEED_MPS, help="gripper speed of the carries, m/s")
     args = parser.parse_args()
     runs = ablation_runs()
     config, oracle = load_config(None)
     t0 = time.perf_counter()
-    records = E.run_grid(runs, E.GRID, args.seeds, config, oracle, load_templates(), progress=False)
+    records = E.run_grid(runs, E.GRID, args.seeds, config, oracle, load_templates(), progress=False,
+                           speed_mps=args.speed)  # fmt: skip
     wall = time.perf_counter() - t0
     args.out.mkdir(parents=True, exist_ok=True)
     with (args.out / "episodes.jsonl").open("w") as f:
         for r in records:
             f.write(json.dumps(r) + "\n")
     table = E.summary_table(records, [r.name for r in runs])
-    last = f"{len(records)} episodes, seeds {args.seeds}, wall time {wall:.0f} s"
+    last = f"{len(records)} episodes, seeds {args.seeds}, carries at {args.speed} m/s, wall time {wall:.0f} s"
     (args.out / "tables.md").write_text(f"{table}\n\n{last}\n")
     print(table)
     print(last)
