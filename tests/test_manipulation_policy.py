@@ -298,3 +298,24 @@ def test_a_directed_pull_cut_short_by_the_edge_gives_way_to_a_random_one(config:
     assert np.linalg.norm(d.place_xyz[:2] - d.pick_xyz[:2]) >= config.min_pull_m  # type: ignore[index]
     with pytest.raises(ValueError, match="directed_min_share"):
         replace(config, directed_min_share=1.5)
+
+
+def test_a_garment_within_tolerance_that_placement_cannot_improve_settles(config: StretchConfig,
+                                                                          towel: Template) -> None:
+    xy = flat(towel)
+    xy[7] += [0.0, 0.04]  # 2.1 cm off the fit to all four: beyond the placement tolerance (2 cm), inside 3 cm
+    cfg = replace(config, ordering="gain", robust_alignment=True, skip_failed_placements=True)
+    a, rng = analysis_of(cfg, xy, towel.relevant), np.random.default_rng(0)
+    assert decide(a, {"none": towel}, cfg, rng, BOUNDS, skip=frozenset({7})).mode == "stretch"  # option off
+    settle = replace(cfg, settle_within_tolerance=True)
+    d = decide(a, {"none": towel}, settle, rng, BOUNDS, skip=frozenset({7}))
+    assert d.mode == "success" and d.pick_xyz is None and "within tolerance" in d.reason
+    assert decide(a, {"none": towel}, settle, rng, BOUNDS).mode == "place"  # its placement is tried first
+    xy[7] += [0.0, 0.03]  # 7 cm: out of tolerance under the least-squares fit too
+    far = analysis_of(cfg, xy, towel.relevant)
+    assert decide(far, {"none": towel}, settle, rng, BOUNDS, skip=frozenset({7})).mode == "stretch"
+    hidden = towel.relevant.copy()
+    hidden[6] = False  # a hidden landmark: never settled
+    xy[7] -= [0.0, 0.03]
+    unsure = analysis_of(cfg, xy, hidden)
+    assert decide(unsure, {"none": towel}, settle, rng, BOUNDS, skip=frozenset({7})).mode != "success"

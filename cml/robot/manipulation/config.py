@@ -86,6 +86,11 @@ class StretchConfig:
         pair_hold_nearest: in a pair placement where every other certain landmark is already in place, the second
             hand holds the one nearest the landmark being placed (the cloth the pull would drag: a sleeve's pull
             drags its shoulder's collar) instead of the one with the largest error.
+        settle_within_tolerance: with ``skip_failed_placements``, stop with success when every relevant landmark is
+            certain, the ones still beyond ``place_tolerance_m`` are all skipped (their last placement did not move
+            them), and under the plain least-squares fit of the template (the fit success is judged by) every one
+            lies within ``tolerance_m`` by at least its own standard deviation (``sqrt(U_i)``): a garment within
+            tolerance whose last few millimetres no placement fixes is not stretched or dragged apart again.
         directed_min_share: a directed stretch that the workspace's edge cuts to less than this share of ``pull_m``
             gives way to a random one (the garment's far side already at the edge: a 1 cm pull changes nothing);
             0 keeps any pull of at least ``min_pull_m``.
@@ -127,6 +132,7 @@ class StretchConfig:
     recentre_counts_hidden: bool = False
     sticky_alignment: bool = False
     pair_hold_nearest: bool = False
+    settle_within_tolerance: bool = False
     directed_min_share: float = 0.0
 
     def __post_init__(self) -> None:

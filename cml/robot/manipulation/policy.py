@@ -327,6 +327,21 @@ def _decide(
     return replace(decision, fitted=fitted)
 
 
+def _settled(
+    analysis: Analysis, template: Template, config: StretchConfig, use: np.ndarray, misplaced: np.ndarray,
+    skip: frozenset[int],
+) -> bool:  # fmt: skip
+    """``settle_within_tolerance``: every relevant landmark certain, the ``misplaced`` ones all in ``skip``, and
+    under the plain least-squares fit every relevant landmark within ``tolerance_m`` by its standard deviation."""
+    rel = template.relevant
+    if (rel & ~use).any() or not misplaced.any() or not set(np.flatnonzero(misplaced).tolist()) <= skip:
+        return False
+    plain, _ = fit_template(template, analysis.landmarks_xy_m, use)
+    err = np.linalg.norm(analysis.landmarks_xy_m[rel] - plain[rel], axis=1)
+    sd = np.sqrt(np.nan_to_num(analysis.uncertainty_m2[rel], nan=np.inf))
+    return bool(np.all(err + sd <= config.tolerance_m))
+
+
 def _act(
     analysis: Analysis,
     template: Template,
@@ -347,6 +362,9 @@ def _act(
     errors[use] = np.linalg.norm(xy[use] - aligned[use], axis=1)
     score = float(np.mean(np.where(use, np.minimum(np.nan_to_num(errors, nan=cap), cap), cap)[rel]))
     misplaced = use & (errors > config.place_tolerance_m)
+    if config.settle_within_tolerance and _settled(analysis, template, config, use, misplaced, skip):
+        reason = "every landmark within tolerance; the ones beyond the placement tolerance do not move by placement"
+        return Decision("success", None, None, -1, reason, aligned, errors, score)
     needed = misplaced | (rel & ~use) if config.recentre_counts_hidden else misplaced
     if config.recentre and bounds_xy_m is not None and (not config.recentre_blocked_only
                                                          or _blocked(aligned, needed, bounds_xy_m, config)):
