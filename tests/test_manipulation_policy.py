@@ -119,7 +119,7 @@ def test_pulls_stay_inside_the_workspace(config: StretchConfig, towel: Template)
 
 @pytest.mark.parametrize(
     ("pick", "place", "why"),
-    [((0.0, 0.0, 0.0), (np.nan, 0.1, 0.0), "finite"), ((0.0, 0.0, 0.0), (0.5, 0.0, 0.0), "pull"),
+    [((0.0, 0.0, 0.0), (np.nan, 0.1, 0.0), "finite"), ((0.0, 0.0, 0.0), (1.5, 0.0, 0.0), "pull"),
      ((0.0, 0.0, 0.0), (0.001, 0.0, 0.0), "pull")],
 )  # fmt: skip
 def test_the_policy_refuses_commands_outside_its_limits(config: StretchConfig, pick: tuple, place: tuple,
@@ -178,7 +178,8 @@ def test_a_partner_in_place_is_held_and_a_bad_partner_refused(config: StretchCon
     with pytest.raises(CommandRefused, match="partner"):
         check_command(replace(d, partner_place_xyz=np.array([np.nan, 0.0, 0.0])), cfg)
     with pytest.raises(CommandRefused, match="partner pull"):
-        check_command(replace(d, partner_place_xyz=np.asarray(d.partner_pick_xyz) + [1.0, 0.0, 0.0]), cfg)
+        too_far = np.asarray(d.partner_pick_xyz) + [cfg.max_pull_m + 0.1, 0.0, 0.0]
+        check_command(replace(d, partner_place_xyz=too_far), cfg)
 
 
 def test_an_anchor_holds_the_garment_when_both_hands_would_pull_the_same_way(config: StretchConfig,

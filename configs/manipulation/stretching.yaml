@@ -14,7 +14,7 @@ policy:
   place_tolerance_m: 0.02
   pull_m: 0.15
   min_pull_m: 0.01
-  max_pull_m: 0.35
+  max_pull_m: 1.0
   lift_m: 0.08
   lift_per_m: 0.5
   stretch_lift_m: 0.02
