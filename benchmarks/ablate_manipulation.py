@@ -47,7 +47,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seeds", type=int, nargs="+", required=True)
     parser.add_argument("--out", type=Path, default=Path("outputs/ablation"))
-    parser.add_argument("--speed", type=float, default=E.EPISODE_SPEED_MPS, help="gripper speed of the carries, m/s")
+    parser.add_argument("--speed", type=E.speed_arg, default=E.EPISODE_SPEED_MPS,
+                        help="gripper speed of the carries, m/s")  # fmt: skip
     args = parser.parse_args()
     runs = ablation_runs()
     config, oracle = load_config(None)

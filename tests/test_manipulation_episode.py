@@ -173,3 +173,17 @@ def test_pair_placement_on_a_one_armed_robot_is_a_clear_error(
     perception = OraclePerception(oracle, cfg.view_px_per_m, np.random.default_rng(0))
     with pytest.raises(TypeError, match="pair_placement: false"):
         run_episode(_OneArmedRobot(), perception, templates, cfg, np.random.default_rng(0))  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("speed", ["0", "1.5", "fast"])
+def test_a_carry_speed_the_motion_check_refuses_is_a_usage_error(speed: str,
+                                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    from cml.robot.manipulation.cli import manipulate_main
+    from cml.robot.manipulation.evaluate import main
+
+    for command in (main, manipulate_main):
+        with pytest.raises(SystemExit) as stop:
+            command(["--speed", speed])
+        assert stop.value.code == 2 and "--speed" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="speed"):
+        build_world("towel", speed_mps=float(speed) if speed != "fast" else -1.0)

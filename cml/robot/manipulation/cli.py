@@ -22,6 +22,7 @@ from cml.robot.manipulation.evaluate import (
     episode_stream,
     make_perception,
     reset_world,
+    speed_arg,
 )
 from cml.robot.manipulation.oracle import OraclePerception, category_name
 from cml.robot.manipulation.templates import Template, load_templates, template_from_landmarks, write_template
@@ -89,7 +90,7 @@ def manipulate_main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--flap", default="under", choices=FLAPS, help="folded states: flap tucked under or laid over")
     p.add_argument("--onnx", type=Path, default=None, help="perception network (default: oracle perception)")
     p.add_argument("--templates", type=Path, default=None, help="template folder (default: the shipped ones)")
-    p.add_argument("--speed", type=float, default=EPISODE_SPEED_MPS, help="gripper speed of the carries, m/s")
+    p.add_argument("--speed", type=speed_arg, default=EPISODE_SPEED_MPS, help="gripper speed of the carries, m/s")
     _common(p)
     args = p.parse_args(argv)
 

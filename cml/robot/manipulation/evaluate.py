@@ -51,8 +51,17 @@ def build_world(garment: str, spacing_m: float = 0.05, camera: CameraSpec = TOP_
                 speed_mps: float = EPISODE_SPEED_MPS) -> GarmentWorld:  # fmt: skip
     """A garment world with only the robot camera, :data:`EPISODE_WORKSPACE`, a 4 cm grasp radius (the 5 cm
     mesh leaves outline points up to 3.3 cm from the nearest vertex) and carries at ``speed_mps``."""
+    speed = EPISODE_WORKSPACE.check_speed(speed_mps)
     return GarmentWorld(make_garment(garment, spacing_m=spacing_m), cameras=(camera,), workspace=EPISODE_WORKSPACE,
-                        grasp_radius_m=0.04, speed_mps=speed_mps)  # fmt: skip
+                        grasp_radius_m=0.04, speed_mps=speed)  # fmt: skip
+
+
+def speed_arg(text: str) -> float:
+    """``--speed`` of the episode commands: a carry speed the episodes' motion check allows, m/s."""
+    try:
+        return EPISODE_WORKSPACE.check_speed(float(text))
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(f"{text!r}: {e}") from None
 
 
 FLAPS: tuple[str, ...] = ("under", "over")
@@ -332,7 +341,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="YAML {policy: {...}} for the network's rows only: its certainty limits "
                         "(python -m cml.robot.manipulation.calibrate writes one)")
     p.add_argument("--spacing", type=float, default=0.05, help="garment mesh spacing, metres")
-    p.add_argument("--speed", type=float, default=EPISODE_SPEED_MPS, help="gripper speed of the carries, m/s")
+    p.add_argument("--speed", type=speed_arg, default=EPISODE_SPEED_MPS, help="gripper speed of the carries, m/s")
     p.add_argument("--quiet", action="store_true")
     args = p.parse_args(argv)
 
