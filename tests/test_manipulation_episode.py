@@ -55,7 +55,7 @@ def test_folded_hem_reaches_success_with_oracle_perception(
 def test_a_short_flap_opens_in_one_two_hand_carry_at_the_episodes_speed() -> None:
     """A towel's hem folded over (a 7.5 cm flap): both hem corners carried along the arc to where they lie flat open
     the flap and leave the rest of the towel in place. At 1 m/s the soft grasp trails the gripper by about 4 cm and
-    the carry dragged the whole towel instead (its top corners 10-16 cm off, docs/stretching.md)."""
+    the carry dragged the whole towel instead (its top corners 4-14 cm off on seeds 0-4, docs/stretching.md)."""
     world = build_world("towel", spacing_m=0.05)
     try:
         world.reset("flat", seed=0)
