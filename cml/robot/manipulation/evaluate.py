@@ -43,7 +43,7 @@ EPISODE_WORKSPACE = Workspace(min_xyz_m=(-0.6, -0.6, -0.01))
 #: physics step the soft grasp (its time constant 20 ms, the shortest the step allows) trails a gripper by about
 #: ``2 * speed * 0.02 s``: 4 cm at the world's default 1 m/s, where a towel's folded-over 7.5 cm flap lifted by its
 #: corners dragged the whole towel along instead of opening (docs/stretching.md, rule 18); at 0.25 m/s about 1 cm,
-#: and the outcomes of the grid's episodes no longer change going slower (0.1 m/s).
+#: and going slower (0.1 m/s) left ours' success counts on fresh seeds within chance (164 vs 163 of 180 folded).
 EPISODE_SPEED_MPS = 0.25
 
 
