@@ -170,8 +170,32 @@ def garment_contour(mask: np.ndarray) -> np.ndarray:
     return best.reshape(-1, 2).astype(np.float64)
 
 
-def analyse(observation: Observation, perception: Perception, config: StretchConfig) -> Analysis:
-    """The analysis step on one camera frame (see the module docstring)."""
+@dataclass(frozen=True)
+class ViewRegion:
+    """The garment's region in the virtual view, as the network is given it.
+
+    Attributes:
+        view: the virtual top-down camera.
+        camera_to_view: (3, 3) homography from the camera's pixels to the view's.
+        view_rgb: (h, w, 3) uint8 the warped image.
+        mask: (h, w) bool the garment segmentation in the view.
+        contour_px: (N, 2) float64 the garment's outer contour in view pixels (empty when lost).
+        bbox_px: (4,) float64 x1 y1 x2 y2: the contour's bounding box padded by 10 % of its longer side on every
+            side and clipped to the view (zeros when lost): the box handed to perception.
+    """
+
+    view: TopDownView
+    camera_to_view: np.ndarray
+    view_rgb: np.ndarray
+    mask: np.ndarray
+    contour_px: np.ndarray
+    bbox_px: np.ndarray
+
+
+def garment_region(observation: Observation, config: StretchConfig) -> ViewRegion:
+    """Warp the camera frame to the virtual view, segment the garment and box its largest contour (the first half
+    of :func:`analyse`; ``cml-synth-views`` writes its training crops with it, so the network trains on the boxes it
+    is given)."""
     view = make_view(config)
     h_cv = view.from_camera(observation.intrinsics, observation.extrinsics)
     view_rgb = cv2.warpPerspective(observation.rgb, h_cv, view.size_px, flags=cv2.INTER_LINEAR)
@@ -181,6 +205,20 @@ def analyse(observation: Observation, perception: Perception, config: StretchCon
     valid = cv2.erode(filled, np.ones((5, 5), np.uint8)) > 0  # the warp's edge blends with black: not garment
     mask = segment_garment(view_rgb, config.segment_threshold, valid)
     contour = garment_contour(mask)
+    if len(contour) == 0:
+        return ViewRegion(view, h_cv, view_rgb, mask, contour, np.zeros(4))
+    x, y, w, h = cv2.boundingRect(contour.astype(np.int32))
+    pad = 0.1 * max(w, h)
+    bbox = np.array([x - pad, y - pad, x + w + pad, y + h + pad])
+    bbox = np.clip(bbox, 0, [view.width_px, view.height_px, view.width_px, view.height_px]).astype(np.float64)
+    return ViewRegion(view, h_cv, view_rgb, mask, contour, bbox)
+
+
+def analyse(observation: Observation, perception: Perception, config: StretchConfig) -> Analysis:
+    """The analysis step on one camera frame (see the module docstring)."""
+    vr = garment_region(observation, config)
+    view, h_cv, view_rgb, mask = vr.view, vr.camera_to_view, vr.view_rgb, vr.mask
+    contour, bbox = vr.contour_px, vr.bbox_px
     k2 = config.view_px_per_m**2
     empty = np.full((NUM_LANDMARKS, 2), np.nan)
     if len(contour) == 0:
@@ -193,10 +231,6 @@ def analyse(observation: Observation, perception: Perception, config: StretchCon
     area_m2 = float(region.sum()) / k2
     ys, xs = np.nonzero(region)
     centre = view.to_table_m(np.array([[xs.mean(), ys.mean()]]))[0, :2]
-    x, y, w, h = cv2.boundingRect(contour.astype(np.int32))
-    pad = 0.1 * max(w, h)
-    bbox = np.array([x - pad, y - pad, x + w + pad, y + h + pad])
-    bbox = np.clip(bbox, 0, [view.width_px, view.height_px, view.width_px, view.height_px]).astype(np.float64)
     percept = perception.perceive(view_rgb, bbox, observation, h_cv)
     lm_px = np.asarray(percept.landmarks_px, np.float64).reshape(NUM_LANDMARKS, 2)
     lm_xy = view.to_table_m(lm_px)[:, :2]

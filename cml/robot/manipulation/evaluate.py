@@ -25,7 +25,7 @@ from cml.robot.manipulation.episode import run_episode
 from cml.robot.manipulation.oracle import OraclePerception
 from cml.robot.manipulation.templates import Template, load_templates
 from cml.robot.sim.garments import GARMENT_TYPES, make_garment
-from cml.robot.sim.scene import CameraSpec
+from cml.robot.sim.scene import Appearance, CameraSpec
 from cml.robot.sim.states import jitter_fold, state_folds
 from cml.robot.sim.world import GarmentWorld
 
@@ -47,13 +47,19 @@ EPISODE_WORKSPACE = Workspace(min_xyz_m=(-0.6, -0.6, -0.01))
 EPISODE_SPEED_MPS = 0.25
 
 
-def build_world(garment: str, spacing_m: float = 0.05, camera: CameraSpec = TOP_CAMERA,
-                speed_mps: float = EPISODE_SPEED_MPS) -> GarmentWorld:  # fmt: skip
+def build_world(
+    garment: str,
+    spacing_m: float = 0.05,
+    camera: CameraSpec = TOP_CAMERA,
+    speed_mps: float = EPISODE_SPEED_MPS,
+    appearance: Appearance | None = None,
+) -> GarmentWorld:
     """A garment world with only the robot camera, :data:`EPISODE_WORKSPACE`, a 4 cm grasp radius (the 5 cm
-    mesh leaves outline points up to 3.3 cm from the nearest vertex) and carries at ``speed_mps``."""
+    mesh leaves outline points up to 3.3 cm from the nearest vertex) and carries at ``speed_mps``; ``appearance``
+    (default: the world's) is for training renderings (``cml-synth-views``), the grid keeps the default."""
     speed = EPISODE_WORKSPACE.check_speed(speed_mps)
     return GarmentWorld(make_garment(garment, spacing_m=spacing_m), cameras=(camera,), workspace=EPISODE_WORKSPACE,
-                        grasp_radius_m=0.04, speed_mps=speed)  # fmt: skip
+                        grasp_radius_m=0.04, speed_mps=speed, appearance=appearance)  # fmt: skip
 
 
 def speed_arg(text: str) -> float:
