@@ -2,8 +2,10 @@
 # The shipped model fine-tuned on what the stretching policy shows it as well: the garment's box in the virtual top
 # view of the episodes' garment world (cml-synth-views: the grid's states, flaps over and under, crumbled, flat, after
 # 0-3 random pulls, half of them in the episodes' look), beside the two sets the shipped model was trained on (the
-# realistic In-Lab / CTU renderings and the geometric ones), everything at once (stage `all`). Whether the result is
-# shipped is decided by a rule fixed before it was trained (rule 21, docs/model_card.md).
+# realistic In-Lab / CTU renderings and the geometric ones), everything at once (stage `all`). Tried on 2026-12-21
+# under two rules fixed before training (21: this file; 22: 10 more epochs from its best.pt with
+# optim.scheduler.step_size=3): both closer to the truth in the policy's view than the shipped model, neither by the
+# margin the rules asked, so neither was shipped (docs/stretching.md, "Training on the policy's own view").
 # Render the sets first:
 #   cml-synth data/realistic --mode realistic --count 2100 --seed 304 --size 400 300
 #   cml-synth data/geometric --mode geometric --count 600 --seed 309 --size 400 300 \
