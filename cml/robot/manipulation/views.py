@@ -48,8 +48,9 @@ from cml.robot.sim.garments import GARMENT_TYPES
 from cml.robot.sim.scene import Appearance, sample_appearance
 from cml.robot.sim.synth import SPLITS, sample_rng, stem, write_info_csv
 
-#: 1.0: first version.
-VIEWS_VERSION = "1.0"
+#: 1.0: first version. 1.1: a landmark is in the picture within ``[0, size - 1]``, as the readers check (1.0 counted
+#: up to ``size``: 4 of 1,600 samples had a landmark the reader clipped).
+VIEWS_VERSION = "1.1"
 #: Staging seeds are drawn from ``[MIN_WORLD_SEED, 2**31)``: the reported grid uses 0-4, calibration 100-104.
 MIN_WORLD_SEED = 10_000
 #: Camera jitter: up to this many metres in position and look-at point, and 2 degrees of field of view.
@@ -141,7 +142,7 @@ def render_view(cfg: ViewsConfig, index: int, policy: StretchConfig) -> dict[str
     w, h = region.view.size_px
     lm = apply_homography(region.camera_to_view, obs.landmarks_px.astype(np.float64))
     has = np.asarray(garment_obj.has_landmark, bool)
-    in_pic = has & np.all((lm >= 0) & (lm < [w, h]), axis=1)
+    in_pic = has & np.all((lm >= 0) & (lm <= [w - 1, h - 1]), axis=1)
     vis = in_pic & (np.asarray(obs.landmarks_visible) > 0)
     out = Path(cfg.out_dir)
     for sub in ("images", "gt"):
