@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from collections import Counter
 from collections.abc import Sequence
@@ -46,7 +45,7 @@ from cml.robot.manipulation.config import StretchConfig, load_config
 from cml.robot.manipulation.evaluate import FLAPS, GRID, TOP_CAMERA, build_world, reset_world
 from cml.robot.sim.garments import GARMENT_TYPES
 from cml.robot.sim.scene import Appearance, sample_appearance
-from cml.robot.sim.synth import SPLITS, sample_rng, stem, write_info_csv
+from cml.robot.sim.synth import SPLITS, atomic_image, atomic_json, check_settings, sample_rng, stem, write_info_csv
 
 #: 1.0: first version. 1.1: a landmark is in the picture within ``[0, size - 1]``, as the readers check (1.0 counted
 #: up to ``size``: 4 of 1,600 samples had a landmark the reader clipped).
@@ -148,12 +147,7 @@ def render_view(cfg: ViewsConfig, index: int, policy: StretchConfig) -> dict[str
     for sub in ("images", "gt"):
         (out / sub).mkdir(parents=True, exist_ok=True)
     name = f"{stem(index)}.png"
-    ok, buf = cv2.imencode(".png", region.view_rgb[..., ::-1])
-    if not ok:
-        raise OSError(f"{out / 'images' / name}: could not encode image")
-    tmp = out / "images" / f"{name}.tmp"
-    tmp.write_bytes(buf.tobytes())
-    os.replace(tmp, out / "images" / name)
+    atomic_image(out / "images" / name, region.view_rgb[..., ::-1], [])
     record: dict[str, object] = {
         "index": index,
         "image_name": name,
@@ -174,10 +168,7 @@ def render_view(cfg: ViewsConfig, index: int, policy: StretchConfig) -> dict[str
         "landmarks_xyz": [None if np.isnan(p[0]) else p.tolist() for p in obs.landmarks_xyz],
         "camera_to_view": region.camera_to_view.tolist(),
     }
-    gt = out / "gt" / f"{stem(index)}.json"
-    tmp = gt.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(record, indent=1))
-    os.replace(tmp, gt)
+    atomic_json(out / "gt" / f"{stem(index)}.json", record)
     return record
 
 
@@ -191,17 +182,12 @@ def generate(cfg: ViewsConfig, policy: StretchConfig | None = None) -> dict[str,
     policy = policy or load_config()[0]
     out = Path(cfg.out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    manifest_path = out / "manifest.json"
     settings = {
         "seed": cfg.seed, "garments": list(cfg.garments), "random_look": cfg.random_look,
         "max_pulls": cfg.max_pulls, "generator_version": VIEWS_VERSION, "view_size_px": policy.view_size_px,
         "view_px_per_m": policy.view_px_per_m, "segment_threshold": policy.segment_threshold,
     }  # fmt: skip
-    if manifest_path.is_file():
-        old = json.loads(manifest_path.read_text())
-        diff = {k: (old.get(k), v) for k, v in settings.items() if old.get(k) != v}
-        if diff:
-            raise ValueError(f"{out}: existing set was made with other settings {diff}; use a new folder")
+    check_settings(out, settings)
     todo = [i for i in range(cfg.count) if not (out / "gt" / f"{stem(i)}.json").is_file()]
     for i in todo:
         render_view(cfg, i, policy)
@@ -225,9 +211,7 @@ def generate(cfg: ViewsConfig, policy: StretchConfig | None = None) -> dict[str,
             "split": dict(sorted(Counter(str(r["split"]) for r in records).items())),
         },
     }
-    tmp = manifest_path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(manifest, indent=1))
-    os.replace(tmp, manifest_path)
+    atomic_json(out / "manifest.json", manifest)
     return manifest
 
 

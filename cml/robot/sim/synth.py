@@ -319,10 +319,10 @@ def _write_sample(
         (out / sub).mkdir(parents=True, exist_ok=True)
     rgb_path = out / "images" / name
     params_jpg = [int(cv2.IMWRITE_JPEG_QUALITY), int(jpeg_quality)] if cfg.image_format == "jpg" else []
-    _atomic_image(rgb_path, rgb[..., ::-1], params_jpg)
+    atomic_image(rgb_path, rgb[..., ::-1], params_jpg)
     depth_mm = np.clip(np.round(obs.depth * 1000.0), 0, 65535).astype(np.uint16)
-    _atomic_image(out / "depth" / f"{stem(index)}.png", depth_mm, [])
-    _atomic_image(out / "masks" / f"{stem(index)}.png", obs.mask.astype(np.uint8) * 255, [])
+    atomic_image(out / "depth" / f"{stem(index)}.png", depth_mm, [])
+    atomic_image(out / "masks" / f"{stem(index)}.png", obs.mask.astype(np.uint8) * 255, [])
     record: dict[str, object] = {
         "index": index,
         "image_name": name,
@@ -348,10 +348,7 @@ def _write_sample(
         "vertices_sha256": vertices_hash,
         "rgb_sha256": _hash(rgb),
     }
-    gt = out / "gt" / f"{stem(index)}.json"
-    tmp = gt.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(record, indent=1))
-    os.replace(tmp, gt)
+    atomic_json(out / "gt" / f"{stem(index)}.json", record)
     return record
 
 
@@ -361,7 +358,33 @@ def _hash(a: np.ndarray) -> str:
     return hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()
 
 
-def _atomic_image(path: Path, image: np.ndarray, params: list[int]) -> None:
+def atomic_json(path: Path, obj: object) -> None:
+    """Write ``obj`` as JSON to ``path`` through a temporary file (a reader never sees half a file)."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=1))
+    os.replace(tmp, path)
+
+
+def check_settings(out: Path, settings: dict[str, object]) -> None:
+    """Refuse to complete a folder whose ``manifest.json`` was written with other ``settings``.
+
+    Raises:
+        ValueError: naming the folder and each differing setting (old, new).
+    """
+    manifest_path = out / "manifest.json"
+    if manifest_path.is_file():
+        old = json.loads(manifest_path.read_text())
+        diff = {k: (old.get(k), v) for k, v in settings.items() if old.get(k) != v}
+        if diff:
+            raise ValueError(f"{out}: existing dataset was made with other settings {diff}; use a new folder")
+
+
+def atomic_image(path: Path, image: np.ndarray, params: list[int]) -> None:
+    """Encode ``image`` by ``path``'s suffix (``cv2.imencode`` with ``params``) and write it atomically.
+
+    Raises:
+        OSError: when the image cannot be encoded.
+    """
     import cv2
 
     ok, buf = cv2.imencode(path.suffix, image, params)
@@ -410,17 +433,12 @@ def generate(cfg: SynthConfig) -> dict[str, object]:
     cfg.validate()
     out = Path(cfg.out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    manifest_path = out / "manifest.json"
     settings = {
         "seed": cfg.seed, "mode": cfg.mode, "width_px": cfg.width_px, "height_px": cfg.height_px,
         "garments": list(cfg.garments), "cameras": list(cfg.cameras), "spacing_m": cfg.spacing,
         "image_format": cfg.image_format, "generator_version": GENERATOR_VERSION,
     }  # fmt: skip
-    if manifest_path.is_file():
-        old = json.loads(manifest_path.read_text())
-        diff = {k: (old.get(k), v) for k, v in settings.items() if old.get(k) != v}
-        if diff:
-            raise ValueError(f"{out}: existing dataset was made with other settings {diff}; use a new folder")
+    check_settings(out, settings)
     todo = [i for i in range(cfg.count) if not (out / "gt" / f"{stem(i)}.json").is_file()]
     if cfg.workers == 1 or len(todo) <= 1:
         for i in todo:
@@ -448,9 +466,7 @@ def generate(cfg: SynthConfig) -> dict[str, object]:
             "camera": dict(sorted(Counter(str(r["camera"]) for r in records).items())),
         },
     }
-    tmp = manifest_path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(manifest, indent=1))
-    os.replace(tmp, manifest_path)
+    atomic_json(out / "manifest.json", manifest)
     return manifest
 
 
