@@ -29,7 +29,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -45,7 +44,8 @@ from cml.robot.manipulation.config import StretchConfig, load_config
 from cml.robot.manipulation.evaluate import FLAPS, GRID, TOP_CAMERA, build_world, reset_world
 from cml.robot.sim.garments import GARMENT_TYPES
 from cml.robot.sim.scene import Appearance, sample_appearance
-from cml.robot.sim.synth import SPLITS, atomic_image, atomic_json, check_settings, sample_rng, stem, write_info_csv
+from cml.robot.sim.synth import SPLITS, atomic_image, atomic_json, check_settings, sample_rng, stem, write_index
+from cml.robot.sim.world import GarmentWorld
 
 #: 1.0: first version. 1.1: a landmark is in the picture within ``[0, size - 1]``, as the readers check (1.0 counted
 #: up to ``size``: 4 of 1,600 samples had a landmark the reader clipped).
@@ -97,7 +97,7 @@ def _look(rng: np.random.Generator, random_look: bool) -> Appearance:
     return Appearance(camera_jitter=jitter)
 
 
-def _random_pull(world, rng: np.random.Generator) -> bool:  # type: ignore[no-untyped-def]
+def _random_pull(world: GarmentWorld, rng: np.random.Generator) -> bool:
     """Pick the top layer at a random vertex and lay it 5-25 cm away in a random direction; False when refused."""
     v = world.vertices()
     pick = v[int(rng.integers(len(v)))].copy()
@@ -191,28 +191,8 @@ def generate(cfg: ViewsConfig, policy: StretchConfig | None = None) -> dict[str,
     todo = [i for i in range(cfg.count) if not (out / "gt" / f"{stem(i)}.json").is_file()]
     for i in todo:
         render_view(cfg, i, policy)
-    records = [json.loads((out / "gt" / f"{stem(i)}.json").read_text()) for i in range(cfg.count)]
-    write_info_csv(out, records)
-    import mujoco
-
-    manifest: dict[str, object] = {
-        "generator": "cml-synth-views",
-        "mode": "robot_view",
-        **settings,
-        "count": cfg.count,
-        "generated_now": len(todo),
-        "left_right": "image",
-        "format": "inlab-csv",
-        "mujoco_version": mujoco.__version__,
-        "counts": {
-            "garment": dict(sorted(Counter(str(r["garment"]) for r in records).items())),
-            "state": dict(sorted(Counter(str(r["state"]) for r in records).items())),
-            "look": dict(sorted(Counter(str(r["look"]) for r in records).items())),
-            "split": dict(sorted(Counter(str(r["split"]) for r in records).items())),
-        },
-    }
-    atomic_json(out / "manifest.json", manifest)
-    return manifest
+    header = {"generator": "cml-synth-views", "mode": "robot_view", **settings}
+    return write_index(out, cfg.count, header, len(todo), ("garment", "state", "look", "split"))
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -447,24 +447,28 @@ def generate(cfg: SynthConfig) -> dict[str, object]:
         with mp.get_context("spawn").Pool(cfg.workers) as pool:
             for _ in pool.imap_unordered(_work, [(cfg, i) for i in todo]):
                 pass
-    records = [json.loads((out / "gt" / f"{stem(i)}.json").read_text()) for i in range(cfg.count)]
-    write_info_csv(out, records)
+    return write_index(out, cfg.count, {"generator": "cml-synth", **settings}, len(todo),
+                       ("garment", "state", "split", "camera"))  # fmt: skip
+
+
+def write_index(
+    out: Path, count: int, header: dict[str, object], generated_now: int, count_fields: Sequence[str]
+) -> dict[str, object]:
+    """Read the ``count`` ground-truth records of a finished folder, write ``info.csv`` and ``manifest.json``
+    (``header``, then the count, the In-Lab layout and image-left convention, the MuJoCo version and the number of
+    samples per value of each of ``count_fields``); return the manifest."""
     import mujoco
 
+    records = [json.loads((out / "gt" / f"{stem(i)}.json").read_text()) for i in range(count)]
+    write_info_csv(out, records)
     manifest: dict[str, object] = {
-        "generator": "cml-synth",
-        **settings,
-        "count": cfg.count,
-        "generated_now": len(todo),
+        **header,
+        "count": count,
+        "generated_now": generated_now,
         "left_right": "image",
         "format": "inlab-csv",
         "mujoco_version": mujoco.__version__,
-        "counts": {
-            "garment": dict(sorted(Counter(str(r["garment"]) for r in records).items())),
-            "state": dict(sorted(Counter(str(r["state"]) for r in records).items())),
-            "split": dict(sorted(Counter(str(r["split"]) for r in records).items())),
-            "camera": dict(sorted(Counter(str(r["camera"]) for r in records).items())),
-        },
+        "counts": {f: dict(sorted(Counter(str(r[f]) for r in records).items())) for f in count_fields},
     }
     atomic_json(out / "manifest.json", manifest)
     return manifest
