@@ -11,6 +11,7 @@ from cml.data.codec import HeatmapCodec
 from cml.robot.geometry import apply_homography, invert_homography, project_points
 from cml.robot.interface import Observation
 from cml.robot.manipulation.analysis import (
+    GivenCategory,
     Percept,
     analyse,
     garment_contour,
@@ -120,6 +121,19 @@ def test_analysis_maps_landmarks_to_the_table_and_thresholds_uncertainty(config:
     assert a.area_m2 == pytest.approx(0.06, rel=0.05)
     assert np.allclose(a.centre_xy_m, 0.0, atol=0.005)
     assert a.category == "Tee" and a.category_certain
+
+
+def test_a_given_category_replaces_the_classification_and_keeps_the_landmarks() -> None:
+    inner = FixedPerception(np.arange(16, dtype=np.float64).reshape(8, 2), np.full(8, 2.0))
+    args = (np.zeros((4, 4, 3), np.uint8), np.zeros(4), Observation(np.zeros((4, 4, 3), np.uint8),
+            np.zeros((4, 4), np.float32), np.eye(3), np.eye(4)), np.eye(3))  # fmt: skip
+    want = inner.perceive(*args)
+    got = GivenCategory(inner, "none").perceive(*args)
+    assert (got.category, got.category_prob) == ("none", 1.0) and want.category == "Tee"
+    assert np.array_equal(got.landmarks_px, want.landmarks_px) and np.array_equal(got.covariance_px2,
+                                                                                   want.covariance_px2)
+    with pytest.raises(ValueError, match="unknown category 'towel'"):
+        GivenCategory(inner, "towel")
 
 
 @pytest.mark.parametrize("state", ["flat", "folded_hem"])

@@ -36,7 +36,8 @@ def test_network_rows_take_the_calibrated_limits(tmp_path: Path) -> None:
     path.write_text("policy:\n  landmark_limit_m2: 2.0e-03\n  class_limit: 0.9\n")
     limits = network_overrides(path)
     runs = {r.name: r for r in default_runs(True, network_policy=limits)}
-    for name in ("network, paper, flap over", "network, ours, flap over"):
+    for name in ("network, paper, flap over", "network, ours, flap over", "network, paper, flap over, category given",
+                 "network, ours, flap over, category given"):
         assert runs[name].policy["landmark_limit_m2"] == 2e-3 and runs[name].policy["class_limit"] == 0.9
     assert "landmark_limit_m2" not in runs["oracle, ours"].policy  # the oracle keeps the shipped limits
     path.write_text("policy:\n  landmark_limt: 1\n")

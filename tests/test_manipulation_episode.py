@@ -153,6 +153,23 @@ def test_network_rows_plug_in_through_an_onnx_path(
     assert res.outcome in ("step_limit", "success", "stalled") and not res.refused_moved
 
 
+def test_network_rows_with_the_category_given_use_the_garments_template(
+    setup: tuple[StretchConfig, OracleConfig, dict[str, Template]], tmp_path: Path
+) -> None:
+    """The towel has no class the network could output: given, its category is ``none`` at every step."""
+    from cml.models import build_model
+    from cml.robot.manipulation.evaluate import default_runs, run_grid
+    from cml.train.export import export_onnx
+
+    config, oracle, templates = setup
+    path = export_onnx(build_model("small", input_size=64).eval(), tmp_path / "tiny.onnx", input_size=64)
+    runs = [r for r in default_runs(True) if r.name == "network, ours, flap over, category given"]
+    assert len(runs) == 1 and not runs[0].classification
+    records = run_grid(runs, {"crumbled": ("towel",)}, [0], replace(config, max_steps=1), oracle, templates, path,
+                       progress=False)  # fmt: skip
+    assert len(records) == 1 and records[0]["category_correct"] == 1.0
+
+
 class _OneArmedRobot:
     """A robot without the two-handed command; observing it is an error (nothing may run)."""
 

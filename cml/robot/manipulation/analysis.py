@@ -82,6 +82,34 @@ class OnnxPerception:
         )
 
 
+class GivenCategory:
+    """A perception whose category is given rather than classified: the wrapped perception's landmarks and
+    covariances, with ``category`` at probability 1. This is a robot told which garment it holds (the paper's runs
+    without classification, its Tables 6 and 8), and the one way to handle a garment the classifier has no class
+    for (the towel, ``none``).
+
+    Args:
+        perception: the perception whose landmarks are used.
+        category: a DeepFashion category name, or ``none``.
+
+    Raises:
+        ValueError: for a name that is neither.
+    """
+
+    def __init__(self, perception: Perception, category: str) -> None:
+        if category not in (*CATEGORY_NAMES, NO_CATEGORY_NAME):
+            raise ValueError(f"unknown category {category!r}: expected a DeepFashion name or {NO_CATEGORY_NAME!r}")
+        self.perception = perception
+        self.category = category
+
+    def perceive(
+        self, view_rgb: np.ndarray, bbox_px: np.ndarray, observation: Observation, camera_to_view: np.ndarray
+    ) -> Percept:
+        p = self.perception.perceive(view_rgb, bbox_px, observation, camera_to_view)
+        return Percept(landmarks_px=p.landmarks_px, covariance_px2=p.covariance_px2, category=self.category,
+                       category_prob=1.0)  # fmt: skip
+
+
 @dataclass(frozen=True)
 class Analysis:
     """One analysis step.

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from cml.errors import run_cli
-from cml.robot.manipulation.analysis import analyse
+from cml.robot.manipulation.analysis import GivenCategory, analyse
 from cml.robot.manipulation.config import OracleConfig, StretchConfig, load_config
 from cml.robot.manipulation.episode import EpisodeResult, run_episode
 from cml.robot.manipulation.evaluate import (
@@ -40,8 +40,10 @@ def manipulate(
     spacing_m: float = 0.05,
     flap: str = "under",
     speed_mps: float = EPISODE_SPEED_MPS,
+    category_given: bool = False,
 ) -> list[EpisodeResult]:
-    """Run one episode per seed of ``garment`` from ``state``; each writes ``out_dir/<garment>_<state>_<seed>``."""
+    """Run one episode per seed of ``garment`` from ``state``; each writes ``out_dir/<garment>_<state>_<seed>``.
+    With ``category_given`` the perception's category is replaced by the garment's (:class:`GivenCategory`)."""
     results = []
     world = build_world(garment, spacing_m, speed_mps=speed_mps)
     try:
@@ -49,6 +51,8 @@ def manipulate(
             reset_world(world, state, seed, flap)
             stream = episode_stream(garment, state, seed)  # the same streams as the grid's episode
             perception = make_perception(onnx, oracle, config, stream, sorted(templates))
+            if category_given:
+                perception = GivenCategory(perception, category_name(world.garment.category))
             res = run_episode(world, perception, templates, config, np.random.default_rng([*stream, 2]),
                               out_dir=out_dir / f"{garment}_{state}_{seed}")  # fmt: skip
             results.append(res)
@@ -91,6 +95,8 @@ def manipulate_main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--onnx", type=Path, default=None, help="perception network (default: oracle perception)")
     p.add_argument("--templates", type=Path, default=None, help="template folder (default: the shipped ones)")
     p.add_argument("--speed", type=speed_arg, default=EPISODE_SPEED_MPS, help="gripper speed of the carries, m/s")
+    p.add_argument("--category-given", action="store_true",
+                   help="the garment's category is given: perception's classification is not used")
     _common(p)
     args = p.parse_args(argv)
 
@@ -99,7 +105,7 @@ def manipulate_main(argv: Sequence[str] | None = None) -> int:
         config, oracle = load_config(args.config, pol, ora)
         templates = load_templates(args.templates)
         results = manipulate(args.garment, args.state, args.seeds, args.out, config, oracle, templates, args.onnx,
-                             args.spacing, args.flap, args.speed)  # fmt: skip
+                             args.spacing, args.flap, args.speed, args.category_given)  # fmt: skip
         (args.out / "summary.json").write_text(json.dumps([r.summary() for r in results], indent=1))
         return 0
 

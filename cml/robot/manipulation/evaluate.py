@@ -19,10 +19,10 @@ from cml.errors import run_cli
 from cml.markdown import MISSING, markdown_table
 from cml.metrics import wilson_interval
 from cml.robot.interface import Workspace
-from cml.robot.manipulation.analysis import OnnxPerception, Perception
+from cml.robot.manipulation.analysis import GivenCategory, OnnxPerception, Perception
 from cml.robot.manipulation.config import OracleConfig, StretchConfig, load_config
 from cml.robot.manipulation.episode import run_episode
-from cml.robot.manipulation.oracle import OraclePerception
+from cml.robot.manipulation.oracle import OraclePerception, category_name
 from cml.robot.manipulation.templates import Template, load_templates
 from cml.robot.sim.garments import GARMENT_TYPES, make_garment
 from cml.robot.sim.scene import Appearance, CameraSpec
@@ -136,7 +136,9 @@ class RunSpec:
         perception: ``oracle`` or ``network``.
         policy: policy overrides (on top of the loaded config).
         oracle: oracle overrides.
-        classification: the row of Table 9 (the category comes from perception, errors included).
+        classification: the row of Table 9 (the category comes from perception, errors included); otherwise the
+            category is given (the oracle's without errors, the network's replaced by the garment's,
+            :class:`~cml.robot.manipulation.analysis.GivenCategory`).
         flap: how the folded states are folded (:func:`reset_world`).
         states: the states this row runs (default: all of the grid's).
     """
@@ -160,8 +162,9 @@ def default_runs(network: bool, classification_error: float = 0.2,
                  network_policy: Mapping[str, Any] | None = None) -> list[RunSpec]:
     """The rows. Oracle perception with the paper's method and with ours on the simulator's named states (flaps
     tucked under), the same two on the folded states with the flap laid over, ours with classification errors
-    (flap over, and crumbled), and, with a network, its two rows (flap over, and crumbled), with
-    ``network_policy`` (its certainty limits, :mod:`cml.robot.manipulation.calibrate`) on top of each method."""
+    (flap over, and crumbled), and, with a network, four rows (flap over, and crumbled): each method with the
+    category given and with the network's classification, with ``network_policy`` (its certainty limits,
+    :mod:`cml.robot.manipulation.calibrate`) on top of each method."""
     folded_over = (*FOLDED_STATES,)
     over_and_crumbled = (*FOLDED_STATES, "crumbled")
     runs = [
@@ -175,10 +178,11 @@ def default_runs(network: bool, classification_error: float = 0.2,
     ]  # fmt: skip
     if network:
         limits = dict(network_policy or {})
-        runs += [RunSpec("network, paper, flap over", "network", {**PAPER, **limits}, classification=True,
-                         flap="over", states=over_and_crumbled),
-                 RunSpec("network, ours, flap over", "network", {**OURS, **limits}, classification=True, flap="over",
-                         states=over_and_crumbled)]  # fmt: skip
+        for name, method in (("paper", PAPER), ("ours", OURS)):
+            runs += [RunSpec(f"network, {name}, flap over, category given", "network", {**method, **limits},
+                             flap="over", states=over_and_crumbled),
+                     RunSpec(f"network, {name}, flap over", "network", {**method, **limits}, classification=True,
+                             flap="over", states=over_and_crumbled)]  # fmt: skip
     return runs
 
 
@@ -230,6 +234,8 @@ def run_grid(
                                                      sorted(templates))  # fmt: skip
                         if not run.classification and run.perception == "oracle":
                             perception = replace_oracle_categories(perception)
+                        elif not run.classification:
+                            perception = GivenCategory(perception, category_name(world.garment.category))
                         res = run_episode(world, perception, templates, cfg, np.random.default_rng([*stream, 2]))
                         rec = {"run": run.name, "garment": garment, "state": state, "seed": seed, **res.summary(),
                                "wall_s": time.perf_counter() - t0, "sim_s": world.sim_time_s}  # fmt: skip
