@@ -67,7 +67,7 @@ def test_a_fine_tuning_run_records_the_file_it_started_from(tmp_path: Path) -> N
 
     from hydra import compose, initialize_config_module
 
-    from cml.train.ship import _init_provenance
+    from cml.train.ship import _init_line, _init_provenance
     from cml.train.train import train
     from tests.fixtures import write_inlab_dataset
 
@@ -83,6 +83,13 @@ def test_a_fine_tuning_run_records_the_file_it_started_from(tmp_path: Path) -> N
     train(tuned)
     record = json.loads((tmp_path / "tuned" / "init.json").read_text())
     assert record["path"] == str(start) and record["sha256"] == sha and len(record["weights_sha256"]) == 64
+    # a run fine-tuned from `tuned` (not in any repository): the card follows the chain back to scratch
+    chain = _init_provenance({"init_checkpoint": str(tmp_path / "tuned" / "checkpoints" / "best.pt")})
+    assert chain is not None and chain["made_by"]["run"] == str(tmp_path / "tuned")
+    assert chain["made_by"]["init"]["path"] == str(start) and chain["made_by"]["init"]["made_by"]["init"] is None
+    line = _init_line(chain)[0]
+    assert f"of run `{tmp_path / 'tuned'}`" in line
+    assert line.endswith("which started from scratch (no pretrained weights).")
     start.write_bytes(b"overwritten since")  # e.g. the shipped file, replaced by this very run
     assert _init_provenance({"init_checkpoint": str(start)}, tmp_path / "tuned")["sha256"] == sha
 

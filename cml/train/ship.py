@@ -117,14 +117,20 @@ def _git_commit() -> str:
 
 
 def _init_provenance(
-    cfg: dict[str, Any], run: Path | None = None, previous: dict[str, str] | None = None, shipped: Path | None = None
-) -> dict[str, str] | None:
+    cfg: dict[str, Any],
+    run: Path | None = None,
+    previous: dict[str, Any] | None = None,
+    shipped: Path | None = None,
+    depth: int = 0,
+) -> dict[str, Any] | None:
     """Where the run's starting weights came from (``init_checkpoint``): path, sha256 and, for a file the repository
     holds, the commit whose version of it had that sha256 (its docs/model_card.md says how it was made); ``None``
     from scratch. In order: what the run recorded when it started (``RUN/init.json``), what an earlier ship of the
     run recorded (``previous``), else the file as it is now, read before shipping, which may overwrite that very
     file. A file the repository does not hold is looked up among the versions of ``shipped`` (the file being
-    written): an earlier shipped model restored with ``git show <commit>:<shipped file> > before.pt``."""
+    written): an earlier shipped model restored with ``git show <commit>:<shipped file> > before.pt``. A training
+    checkpoint outside the repository (a run fine-tuned from another run) gets ``made_by``: how that run was made,
+    back to a file the repository holds (:func:`_checkpoint_origin`)."""
     init = cfg.get("init_checkpoint")
     if not init:
         return None
@@ -139,7 +145,49 @@ def _init_provenance(
     commit = _commit_with_blob(path, sha)
     if commit == NOT_IN_REPOSITORY and shipped is not None:
         commit = _commit_with_blob(shipped, sha)
-    return {"path": str(path), "sha256": sha, "commit": commit}
+    out: dict[str, Any] = {"path": str(path), "sha256": sha, "commit": commit}
+    if commit == NOT_IN_REPOSITORY and depth < _MAX_CHAIN:
+        made_by = _checkpoint_origin(path, sha, shipped, depth)
+        if made_by is not None:
+            out["made_by"] = made_by
+    return out
+
+
+#: How many fine-tuning runs back a card follows a chain of checkpoints outside the repository.
+_MAX_CHAIN = 8
+
+
+def _checkpoint_origin(path: Path, sha256: str, shipped: Path | None, depth: int) -> dict[str, Any] | None:
+    """How a training checkpoint outside the repository was made, read from the checkpoint itself (its config and
+    state) when the file still has the ``sha256`` the run recorded: its run folder, task, data, stage epochs,
+    steps and epoch, and, recursively, where that run started from. ``None`` for a file that is gone, changed
+    since, or not a training checkpoint."""
+    if not path.is_file() or file_sha256(path) != sha256:
+        return None
+    try:
+        blob = load_checkpoint(path)
+    except UserError:
+        return None
+    cfg, state = blob.get("config"), blob.get("state") or {}
+    if not isinstance(cfg, dict) or "data" not in cfg:
+        return None
+    data = cfg["data"]
+    run = path.parent.parent if path.parent.name == "checkpoints" else None
+    return {
+        "run": str(cfg.get("out_dir", run)), "checkpoint": path.name, "task": str(cfg.get("task_name", "?")),
+        "data": [str(data.get("root")), *(str(r) for r in data.get("extra_roots") or [])],
+        "stage_epochs": (cfg.get("train") or {}).get("stage_epochs"), "steps": int(state.get("global_step", 0)),
+        "epoch": state.get("epoch", "?"), "train_time_s": _train_time_s(path, run),
+        "init": _init_provenance(cfg, run, shipped=shipped, depth=depth + 1),
+    }  # fmt: skip
+
+
+def _train_time_s(checkpoint: Path, run: Path | None) -> float | None:
+    """Wall time from a run's start (its ``config.yaml``) to ``checkpoint`` (``None`` without the run folder)."""
+    start = run / "config.yaml" if run is not None else None
+    if start is None or not start.is_file():
+        return None
+    return checkpoint.stat().st_mtime - start.stat().st_mtime
 
 
 def _commit_with_blob(path: Path, sha256: str) -> str:
@@ -154,7 +202,7 @@ def _commit_with_blob(path: Path, sha256: str) -> str:
     return NOT_IN_REPOSITORY
 
 
-def _previous_init(out: Path, run: Path, checkpoint: str) -> dict[str, str] | None:
+def _previous_init(out: Path, run: Path, checkpoint: str) -> dict[str, Any] | None:
     """The starting weights' provenance that an earlier ship of the same run and checkpoint recorded in ``out``.
 
     A run fine-tuned from the shipped file overwrites its own ``init_checkpoint`` when shipped; shipping it again
@@ -171,12 +219,28 @@ def _previous_init(out: Path, run: Path, checkpoint: str) -> dict[str, str] | No
     return None
 
 
-def _init_line(init: dict[str, str] | None) -> list[str]:
+def _init_line(init: dict[str, Any] | None) -> list[str]:
     if init is None:
         return ["- Trained from scratch (no pretrained weights)."]
-    card = f"`git show {init['commit']}:docs/model_card.md` says how that model was made"
-    return [f"- Started from `{init['path']}` (sha256 `{init['sha256'][:16]}...`, last changed in commit "
-            f"`{init['commit']}`; {card})."]  # fmt: skip
+    return ["- Started from " + _origin_text(init) + "."]
+
+
+def _origin_text(init: dict[str, Any] | None) -> str:
+    """Where a run's starting weights came from, following fine-tuning runs back to a file in the repository."""
+    if init is None:
+        return "scratch (no pretrained weights)"
+    head = f"`{init['path']}` (sha256 `{init['sha256'][:16]}...`"
+    if init["commit"] != NOT_IN_REPOSITORY:
+        return (f"{head}, last changed in commit `{init['commit']}`; `git show {init['commit']}:docs/model_card.md` "
+                "says how that model was made)")  # fmt: skip
+    made = init.get("made_by")
+    if made is None:
+        return f"{head}, {NOT_IN_REPOSITORY}; how it was made was not recorded)"
+    data = " + ".join(f"`{d}`" for d in made["data"])
+    when = "" if made.get("train_time_s") is None else f", {made['train_time_s'] / 60:.0f} min"
+    return (f"{head}, {NOT_IN_REPOSITORY}): checkpoint `{made['checkpoint']}` of run `{made['run']}` (task "
+            f"`{made['task']}`, data {data}, stage epochs {made['stage_epochs']}, {made['steps']} optimizer steps, "
+            f"epoch {made['epoch']}{when}), which started from {_origin_text(made['init'])}")  # fmt: skip
 
 
 def kfold_intro(kfold: dict[str, Any], shipped_weights_sha256: str | None) -> str:
