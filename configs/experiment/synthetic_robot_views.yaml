@@ -2,15 +2,19 @@
 # The shipped model fine-tuned on what the stretching policy shows it as well: the garment's box in the virtual top
 # view of the episodes' garment world (cml-synth-views: the grid's states, flaps over and under, crumbled, flat, after
 # 0-3 random pulls, half of them in the episodes' look), beside the two sets the shipped model was trained on (the
-# realistic In-Lab / CTU renderings and the geometric ones), everything at once (stage `all`). Tried on 2026-12-21
-# under two rules fixed before training (21: this file; 22: 10 more epochs from its best.pt with
-# optim.scheduler.step_size=3): both closer to the truth in the policy's view than the shipped model, neither by the
-# margin the rules asked, so neither was shipped (docs/stretching.md, "Training on the policy's own view").
+# realistic In-Lab / CTU renderings and the geometric ones), everything at once (stage `all`). Three runs, each under a
+# rule fixed before it trained (docs/stretching.md, "Training on the policy's own view"): 21, this file as it is;
+# 22, 10 more epochs from 21's best.pt (init_checkpoint=<21>/checkpoints/best.pt "train.stage_epochs={all: 10}"
+# optim.scheduler.step_size=3 train.early_stopping_patience=4 train.max_time_s=1500); 23, 8 more epochs from 22's
+# best.pt with a second views set (extra_roots + data/views501, "train.stage_epochs={all: 8}"
+# optim.scheduler.step_size=3 train.early_stopping_patience=4 train.max_time_s=2400). 21 and 22 were not shipped; 23
+# passed its rule and is the shipped model (docs/model_card.md gives the whole chain).
 # Render the sets first:
 #   cml-synth data/realistic --mode realistic --count 2100 --seed 304 --size 400 300
 #   cml-synth data/geometric --mode geometric --count 600 --seed 309 --size 400 300 \
 #       --garments tee long_sleeve tank shorts trousers skirt towel
 #   cml-synth-views data/views --count 1600 --seed 500
+#   cml-synth-views data/views501 --count 1600 --seed 501      (rule 23 only)
 # Resumable: run it again with resume=auto and the same out_dir.
 defaults:
   - override /model: small
