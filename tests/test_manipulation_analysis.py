@@ -3,6 +3,8 @@ contour; the landmark uncertainty; table-plane landmarks against the simulator's
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import cv2
 import numpy as np
 import pytest
@@ -134,6 +136,50 @@ def test_a_given_category_replaces_the_classification_and_keeps_the_landmarks() 
                                                                                    want.covariance_px2)
     with pytest.raises(ValueError, match="unknown category 'towel'"):
         GivenCategory(inner, "towel")
+
+
+class _SpotDetector:
+    """Finds each landmark as the centroid of its coloured spot (turns with the image), or, ``fixed``, always at
+    the same pixels (does not)."""
+
+    def __init__(self, colours: np.ndarray, fixed: np.ndarray | None = None) -> None:
+        self.colours, self.fixed = colours, fixed
+
+    def detect(self, image: np.ndarray, bbox: np.ndarray) -> SimpleNamespace:
+        if self.fixed is not None:
+            lm = self.fixed
+        else:
+            lm = np.array([np.argwhere(np.abs(image.astype(int) - c).sum(-1) < 60)[:, ::-1].mean(0)
+                           for c in self.colours])  # fmt: skip
+        return SimpleNamespace(landmarks=lm.astype(np.float32), covariance=np.tile(np.eye(2, dtype=np.float32),
+                               (8, 1, 1)), category_name="Tee", category_probs=np.array([1.0]), category=0)  # fmt: skip
+
+
+def test_turned_views_add_the_spread_of_landmarks_that_do_not_turn_with_the_garment() -> None:
+    from cml.robot.manipulation.analysis import OnnxPerception
+
+    img = np.full((200, 240, 3), 120, np.uint8)
+    colours = np.array([[255, 0, 0], [0, 255, 0], [0, 0, 255], [255, 255, 0], [255, 0, 255], [0, 255, 255],
+                        [255, 255, 255], [0, 0, 0]])  # fmt: skip
+    centres = np.array([[70, 70], [100, 62], [131, 75], [64, 101], [137, 98], [72, 131], [99, 138], [128, 126]], float)
+    for c, (x, y) in zip(colours, centres, strict=True):
+        cv2.circle(img, (int(x), int(y)), 5, tuple(int(v) for v in c), -1)
+    box = np.array([50.0, 50.0, 150.0, 150.0])
+    obs = Observation(img, np.zeros((200, 240), np.float32), np.eye(3), np.eye(4))
+    perception = OnnxPerception.__new__(OnnxPerception)
+    perception.rotations_deg = (-10.0, 10.0)
+    perception.detector = _SpotDetector(colours)
+    turning = perception.perceive(img, box, obs, np.eye(3))
+    assert np.allclose(turning.covariance_px2, np.eye(2), atol=0.3)  # estimates agree: covariance barely grows
+    perception.detector = _SpotDetector(colours, fixed=centres)
+    fixed = perception.perceive(img, box, obs, np.eye(3))
+    # a landmark r px from the box's centre, turned by 10 degrees and back, lands 2 r sin(5 deg) away
+    r = np.linalg.norm(centres - (box[:2] + box[2:]) / 2 + 0.5, axis=1)
+    spread = np.linalg.eigvalsh(fixed.covariance_px2 - np.eye(2))[:, -1]
+    assert np.allclose(spread, (2 * r * np.sin(np.radians(5))) ** 2, rtol=0.05)
+    assert np.array_equal(fixed.landmarks_px, centres.astype(np.float32).astype(np.float64))
+    with pytest.raises(ValueError, match="network_rotations_deg"):
+        StretchConfig(network_rotations_deg=(0.0,))
 
 
 @pytest.mark.parametrize("state", ["flat", "folded_hem"])

@@ -57,15 +57,23 @@ class Perception(Protocol):
 class OnnxPerception:
     """The exported landmark + category network through :class:`cml.robot.perception.OnnxLandmarkDetector`.
 
+    With ``rotations_deg`` the network also sees the view turned by each angle about the box's centre (a box of
+    the same size there); each estimate is turned back, and a landmark's covariance gains the spread of those
+    estimates about the unturned one (the mean outer product of their differences), so a landmark the network
+    places differently when the garment merely turns is less certain. The landmarks and the category stay the
+    unturned view's.
+
     Args:
         path: the ``.onnx`` file.
         intra_op_threads: onnxruntime threads (0: its default).
+        rotations_deg: the extra views' angles (counter-clockwise in the image); empty: one view.
     """
 
-    def __init__(self, path: str | Path, intra_op_threads: int = 1) -> None:
+    def __init__(self, path: str | Path, intra_op_threads: int = 1, rotations_deg: tuple[float, ...] = ()) -> None:
         from cml.robot.perception import OnnxLandmarkDetector
 
         self.detector = OnnxLandmarkDetector(path, intra_op_threads=intra_op_threads)
+        self.rotations_deg = tuple(float(a) for a in rotations_deg)
 
     def perceive(
         self, view_rgb: np.ndarray, bbox_px: np.ndarray, observation: Observation, camera_to_view: np.ndarray
@@ -74,12 +82,30 @@ class OnnxPerception:
         name = det.category_name
         if name not in CATEGORY_NAMES:
             name = NO_CATEGORY_NAME
+        landmarks = det.landmarks.astype(np.float64)
+        covariance = det.covariance.astype(np.float64)
+        if self.rotations_deg:
+            turned = [self._turned_estimate(view_rgb, bbox_px, a) for a in self.rotations_deg]
+            d = np.stack(turned) - landmarks[None]  # (R, 8, 2)
+            covariance = covariance + np.einsum("rki,rkj->kij", d, d) / len(turned)
         return Percept(
-            landmarks_px=det.landmarks.astype(np.float64),
-            covariance_px2=det.covariance.astype(np.float64),
+            landmarks_px=landmarks,
+            covariance_px2=covariance,
             category=name,
             category_prob=float(det.category_probs[det.category]),
         )
+
+    def _turned_estimate(self, view_rgb: np.ndarray, bbox_px: np.ndarray, angle_deg: float) -> np.ndarray:
+        """(8, 2) the landmarks the network finds in the view turned by ``angle_deg`` about the box's centre,
+        turned back into the view's pixels."""
+        box = np.asarray(bbox_px, np.float64)
+        centre = (box[:2] + box[2:]) / 2.0 - 0.5  # edge coordinates -> pixel centres (cv2's convention)
+        turn = cv2.getRotationMatrix2D((float(centre[0]), float(centre[1])), angle_deg, 1.0)
+        h, w = view_rgb.shape[:2]
+        image = cv2.warpAffine(view_rgb, turn, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        found = self.detector.detect(image, box).landmarks.astype(np.float64)
+        back = cv2.invertAffineTransform(turn)
+        return found @ back[:, :2].T + back[:, 2]
 
 
 class GivenCategory:

@@ -47,7 +47,7 @@ def collect(onnx: str | Path, seeds: Sequence[int], config: StretchConfig, spaci
     of the truth); per observation: ``prob`` (category probability) and ``cat_right``."""
     templates = load_templates()
     u, right, prob, cat_right = [], [], [], []
-    perception = OnnxPerception(onnx)
+    perception = OnnxPerception(onnx, rotations_deg=config.network_rotations_deg)
     for garment in garments:
         world = build_world(garment, spacing_m)
         try:
@@ -122,13 +122,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--spacing", type=float, default=0.05)
     p.add_argument("--config", type=Path, default=None)
     p.add_argument("--out", type=Path, required=True, help="YAML with the chosen policy limits")
+    p.add_argument("--rotations-deg", type=float, nargs="+", default=None,
+                   help="calibrate the network with its turned views (network_rotations_deg; written to --out)")
     args = p.parse_args(argv)
 
     def body() -> int:
         used = REPORTED_SEEDS.intersection(args.seeds)
         if used:
             raise UserError(f"seeds {sorted(used)} are the reported grid's; calibrate on others")
-        config, _ = load_config(args.config)
+        rotations = {} if args.rotations_deg is None else {"network_rotations_deg": list(args.rotations_deg)}
+        config, _ = load_config(args.config, rotations)
         data = collect(args.onnx, args.seeds, config, args.spacing)
         chosen = choose(data)
         table = render(data, chosen)
@@ -139,6 +142,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         header += ["# " + ln if ln else "#" for ln in table.splitlines()]
         body_yaml = (f"policy:\n  landmark_limit_m2: {chosen['landmark_limit_m2']:.1e}\n"
                      f"  class_limit: {chosen['class_limit']:.2f}\n")  # fmt: skip
+        if config.network_rotations_deg:  # the limits hold for the perception they were chosen with
+            body_yaml += f"  network_rotations_deg: {[float(a) for a in config.network_rotations_deg]}\n"
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text("\n".join(header) + "\n" + body_yaml)
         print(f"wrote {args.out}")

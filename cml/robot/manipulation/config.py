@@ -35,6 +35,9 @@ class StretchConfig:
         min_area_m2: a garment seen smaller than this is lost (the episode stops).
         landmark_weights: (8,) per-landmark weights of the uncertainty ``U_i = w_i * lambda_max(cov_i)``.
         landmark_limit_m2: a landmark is certain when ``U_i`` is below this.
+        network_rotations_deg: the trained network also sees the view turned by these angles about the garment
+            box's centre; each landmark's covariance gains the spread of those estimates about the unturned one
+            (:class:`~cml.robot.manipulation.analysis.OnnxPerception`); empty: one view.
         class_limit: the category is certain when its probability is at least this.
         tolerance_m: a landmark is at its template position when its distance to the aligned template is within
             this (success: every relevant landmark is).
@@ -104,6 +107,7 @@ class StretchConfig:
     min_area_m2: float = 0.01
     landmark_weights: tuple[float, ...] = (1.0,) * NUM_LANDMARKS
     landmark_limit_m2: float = 4e-4
+    network_rotations_deg: tuple[float, ...] = ()
     class_limit: float = 0.5
     tolerance_m: float = 0.03
     place_tolerance_m: float = 0.02
@@ -142,6 +146,9 @@ class StretchConfig:
             raise ValueError(f"place_motion must be one of {PLACE_MOTIONS}, got {self.place_motion!r}")
         if self.stretch not in STRETCHES:
             raise ValueError(f"stretch must be one of {STRETCHES}, got {self.stretch!r}")
+        if any(not -90.0 < float(a) < 90.0 or float(a) == 0.0 for a in self.network_rotations_deg):
+            raise ValueError(f"network_rotations_deg must be non-zero angles within (-90, 90), got "
+                             f"{self.network_rotations_deg}")  # fmt: skip
         if len(self.landmark_weights) != NUM_LANDMARKS:
             raise ValueError(f"landmark_weights needs {NUM_LANDMARKS} values, got {len(self.landmark_weights)}")
         if not 0 < self.min_pull_m <= self.pull_m <= self.max_pull_m:

@@ -110,7 +110,7 @@ def make_perception(
 ) -> Perception:
     """The network (``onnx`` path) or the oracle with the random stream ``[*stream, 1]``."""
     if onnx is not None:
-        return OnnxPerception(onnx)
+        return OnnxPerception(onnx, rotations_deg=config.network_rotations_deg)
     rng = np.random.default_rng([*np.atleast_1d(stream).tolist(), 1])
     return OraclePerception(oracle, config.view_px_per_m, rng, categories)
 
