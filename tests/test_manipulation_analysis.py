@@ -3,6 +3,7 @@ contour; the landmark uncertainty; table-plane landmarks against the simulator's
 
 from __future__ import annotations
 
+from dataclasses import replace
 from types import SimpleNamespace
 
 import cv2
@@ -123,6 +124,12 @@ def test_analysis_maps_landmarks_to_the_table_and_thresholds_uncertainty(config:
     assert a.area_m2 == pytest.approx(0.06, rel=0.05)
     assert np.allclose(a.centre_xy_m, 0.0, atol=0.005)
     assert a.category == "Tee" and a.category_certain
+    # a landmark beside the cloth is not certain when off_cloth_m asks (a landmark is a point of the cloth)
+    beside = table.copy()
+    beside[0] = (0.15 + 0.05, 0.0)  # 5 cm right of the square's edge
+    b = analyse(obs, FixedPerception(view.to_view_px(beside), np.ones(8)), replace(config, off_cloth_m=0.03))
+    assert not b.certain[0] and b.certain[1:].all()
+    assert analyse(obs, FixedPerception(view.to_view_px(beside), np.ones(8)), config).certain.all()
 
 
 def test_a_given_category_replaces_the_classification_and_keeps_the_landmarks() -> None:

@@ -290,6 +290,8 @@ def analyse(observation: Observation, perception: Perception, config: StretchCon
     lm_xy = view.to_table_m(lm_px)[:, :2]
     u = landmark_uncertainty(percept.covariance_px2, np.asarray(config.landmark_weights), config.view_px_per_m)
     certain = np.isfinite(u) & (u < config.landmark_limit_m2) & np.all(np.isfinite(lm_xy), axis=1)
+    if config.off_cloth_m > 0:  # a landmark is a point of the cloth: one seen beside it is a perception error
+        certain &= distance_to_mask_px(mask, lm_px) <= config.off_cloth_m * config.view_px_per_m
     return Analysis(
         view=view,
         camera_to_view=h_cv,
@@ -307,6 +309,22 @@ def analyse(observation: Observation, perception: Perception, config: StretchCon
         category_prob=float(percept.category_prob),
         category_certain=bool(percept.category_prob >= config.class_limit),
     )
+
+
+def distance_to_mask_px(mask: np.ndarray, points_px: np.ndarray) -> np.ndarray:
+    """(N,) distance in pixels from each of ``points_px (N, 2)`` to the nearest pixel of ``mask (h, w) bool``
+    (0 on it; ``inf`` for a point outside the image or not finite, or an empty mask)."""
+    pts = np.asarray(points_px, np.float64).reshape(-1, 2)
+    out = np.full(len(pts), np.inf)
+    if not mask.any():
+        return out
+    dist = cv2.distanceTransform((~mask).astype(np.uint8), cv2.DIST_L2, 5)
+    h, w = mask.shape
+    ok = np.all(np.isfinite(pts), axis=1)
+    ij = np.round(np.nan_to_num(pts)).astype(np.int64)
+    ok &= (ij[:, 0] >= 0) & (ij[:, 0] < w) & (ij[:, 1] >= 0) & (ij[:, 1] < h)
+    out[ok] = dist[ij[ok, 1], ij[ok, 0]]
+    return out
 
 
 def view_to_camera(analysis: Analysis, points_px: np.ndarray) -> np.ndarray:

@@ -39,6 +39,8 @@ class StretchConfig:
             box's centre; each landmark's covariance gains the spread of those estimates about the unturned one
             (:class:`~cml.robot.manipulation.analysis.OnnxPerception`); empty: one view.
         class_limit: the category is certain when its probability is at least this.
+        off_cloth_m: a landmark seen farther than this from the garment's segmented region is not certain (a
+            landmark is a point of the cloth); 0: not checked.
         tolerance_m: a landmark is at its template position when its distance to the aligned template is within
             this (success: every relevant landmark is).
         place_tolerance_m: the policy's own, stricter tolerance: it treats a certain landmark as placed, and
@@ -109,6 +111,7 @@ class StretchConfig:
     landmark_limit_m2: float = 4e-4
     network_rotations_deg: tuple[float, ...] = ()
     class_limit: float = 0.5
+    off_cloth_m: float = 0.0
     tolerance_m: float = 0.03
     place_tolerance_m: float = 0.02
     pull_m: float = 0.15
@@ -146,6 +149,8 @@ class StretchConfig:
             raise ValueError(f"place_motion must be one of {PLACE_MOTIONS}, got {self.place_motion!r}")
         if self.stretch not in STRETCHES:
             raise ValueError(f"stretch must be one of {STRETCHES}, got {self.stretch!r}")
+        if not self.off_cloth_m >= 0.0:
+            raise ValueError(f"off_cloth_m must be >= 0, got {self.off_cloth_m}")
         if any(not -90.0 < float(a) < 90.0 or float(a) == 0.0 for a in self.network_rotations_deg):
             raise ValueError(f"network_rotations_deg must be non-zero angles within (-90, 90), got "
                              f"{self.network_rotations_deg}")  # fmt: skip
