@@ -190,6 +190,11 @@ def _train_time_s(checkpoint: Path, run: Path | None) -> float | None:
     return checkpoint.stat().st_mtime - start.stat().st_mtime
 
 
+def _minutes(seconds: float | None) -> str:
+    """Whole minutes of a :func:`_train_time_s` for the card (``?`` when it was not recorded)."""
+    return "?" if seconds is None else f"{seconds / 60:.0f}"
+
+
 def _commit_with_blob(path: Path, sha256: str) -> str:
     """The newest commit whose version of ``path`` has this sha256 (:data:`NOT_IN_REPOSITORY` when none has)."""
     cwd = path.parent if path.parent.is_dir() else None
@@ -237,7 +242,7 @@ def _origin_text(init: dict[str, Any] | None) -> str:
     if made is None:
         return f"{head}, {NOT_IN_REPOSITORY}; how it was made was not recorded)"
     data = " + ".join(f"`{d}`" for d in made["data"])
-    when = "" if made.get("train_time_s") is None else f", {made['train_time_s'] / 60:.0f} min"
+    when = "" if made.get("train_time_s") is None else f", {_minutes(made['train_time_s'])} min"
     return (f"{head}, {NOT_IN_REPOSITORY}): checkpoint `{made['checkpoint']}` of run `{made['run']}` (task "
             f"`{made['task']}`, data {data}, stage epochs {made['stage_epochs']}, {made['steps']} optimizer steps, "
             f"epoch {made['epoch']}{when}), which started from {_origin_text(made['init'])}")  # fmt: skip
@@ -286,7 +291,7 @@ def model_card(provenance: dict[str, Any], results: dict[str, dict[str, Any]], k
         f"{cfg['train']['stages']}, stage epochs {cfg['train'].get('stage_epochs')}.",
         f"- Seed {cfg['seed']}; {provenance['steps']} optimizer steps "
         f"({provenance['steps'] * int(cfg['train']['batch_size'])} samples), "
-        f"{provenance['train_time_s'] / 60:.0f} min from the run's start to its best checkpoint on "
+        f"{_minutes(provenance['train_time_s'])} min from the run's start to its best checkpoint on "
         f"{provenance['machine']}; shipped checkpoint `{provenance['checkpoint']}` (stage index "
         f"{provenance['best_stage']}, epoch {provenance['best_epoch']}).",
         f"- Test-time flip (`flip_test`): {'on' if cfg.get('flip_test') else 'off'}; every result below, `cml-eval`, "
@@ -367,8 +372,7 @@ def ship(
     provenance: dict[str, Any] = {
         "run": str(run), "commit": _git_commit(), "file": str(out.name),
         "steps": int(best_state.get("global_step", 0)),
-        # wall time from the run's start (its config.yaml) to its best checkpoint
-        "train_time_s": best.stat().st_mtime - (run / "config.yaml").stat().st_mtime,
+        "train_time_s": _train_time_s(best, run),
         "generator": " and ".join(generator(r) for r in [cfg["data"]["root"], *(cfg["data"].get("extra_roots") or [])]),
         "machine": "a 2-core x86_64 CPU (no GPU)",
         "checkpoint": checkpoint, "best_stage": str(blob.get("stage", best_state.get("stage_index", "?"))),
