@@ -546,6 +546,61 @@ def test_two_layer_garments_are_sewn_at_the_seams_and_open_at_the_openings(kind:
     assert len({find(v) for v in parent}) == len(OPENINGS[kind])
 
 
+def _covers(xy: np.ndarray, triangles: np.ndarray, point: tuple[float, float]) -> bool:
+    """Whether ``point`` lies inside any of the (x, y) triangles."""
+    a, b, c = (xy[triangles[:, i]] for i in range(3))
+    q = np.asarray(point)
+
+    def cross(u: np.ndarray, v: np.ndarray, w: np.ndarray) -> np.ndarray:
+        return (v[:, 0] - u[:, 0]) * (w[:, 1] - u[:, 1]) - (v[:, 1] - u[:, 1]) * (w[:, 0] - u[:, 0])
+
+    qq = np.broadcast_to(q, a.shape)
+    s1, s2, s3 = cross(a, b, qq), cross(b, c, qq), cross(c, a, qq)
+    return bool(np.any(((s1 >= 0) & (s2 >= 0) & (s3 >= 0)) | ((s1 <= 0) & (s2 <= 0) & (s3 <= 0))))
+
+
+@pytest.mark.parametrize("kind", ["tee", "long_sleeve", "tank"])
+def test_a_sewn_tops_back_neckline_is_cut_higher_than_its_front(kind: str) -> None:
+    from cml.robot.sim.garments import _arc_inside, boundary_loop, make_garment, two_layer
+
+    single = make_garment(kind, spacing_m=0.05)
+    sewn = two_layer(single, back_neck_depth=0.25)
+    n = single.num_vertices
+    assert sewn.back_vertex is not None
+    np.testing.assert_array_equal(sewn.vertices[:n, :2], single.vertices[:, :2])  # the front is as cut
+    left, right = single.points["left_collar"], single.points["right_collar"]
+    neck = _arc_inside(boundary_loop(single.triangles), left, right)
+    top = single.vertices[[left, right], 1].mean()
+    front_y = single.vertices[neck, 1]
+    back_y = sewn.vertices[sewn.back_vertex[neck], 1]
+    np.testing.assert_allclose(top - back_y, 0.25 * (top - front_y), atol=1e-9)
+    np.testing.assert_allclose(sewn.vertices[sewn.back_vertex[neck], 0], single.vertices[neck, 0])
+    # Looking through the front neckline one sees the back panel: its deepest point is covered by back triangles.
+    deepest = single.vertices[neck[np.argmin(front_y)], :2]
+    hole = (float(deepest[0]), float(0.5 * (deepest[1] + top)))  # halfway up the front neckline, on its axis
+    front, back = sewn.triangles[: len(single.triangles)], sewn.triangles[len(single.triangles) :]
+    assert not _covers(sewn.vertices[:, :2], front, hole)
+    assert _covers(sewn.vertices[:, :2], back, hole)
+
+    # The stretch never folds a back triangle over: each keeps its twin's orientation, and none is squashed more
+    # than the neckline itself (a triangle at a collar corner shrinks with the neckline's depth there).
+    def area(tri: np.ndarray) -> np.ndarray:
+        a, b, c = (sewn.vertices[tri[:, i], :2] for i in range(3))
+        return 0.5 * ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
+
+    assert np.all(area(front) > 0)
+    assert np.min(-area(back) / area(front)) >= 0.99 * 0.25
+
+
+def test_the_back_neckline_applies_to_tops_only_and_is_checked() -> None:
+    from cml.robot.sim.garments import make_garment, two_layer
+
+    trousers = make_garment("trousers", spacing_m=0.05)
+    np.testing.assert_array_equal(two_layer(trousers, back_neck_depth=0.3).vertices, two_layer(trousers).vertices)
+    with pytest.raises(ValueError, match="back_neck_depth"):
+        two_layer(make_garment("tee", spacing_m=0.05), back_neck_depth=0.0)
+
+
 def _edges_through_triangles(v: np.ndarray, triangles: np.ndarray) -> int:
     """How many mesh edges pass through a triangle they are not part of: cloth that went through cloth."""
     e = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])

@@ -241,7 +241,7 @@ def _arc_inside(loop: np.ndarray, a: int, b: int) -> np.ndarray:
     return forward if len(forward) <= len(backward) else backward
 
 
-def two_layer(garment: Garment, gap_m: float = 0.006) -> Garment:
+def two_layer(garment: Garment, gap_m: float = 0.006, back_neck_depth: float = 1.0) -> Garment:
     """Front and back panels joined at the seams: the garment as it is sewn, for physics that drapes like cloth.
 
     The back panel is a copy of the front sheet below it (``z = -gap_m / 2``, the front at ``+gap_m / 2``); outline
@@ -250,9 +250,16 @@ def two_layer(garment: Garment, gap_m: float = 0.006) -> Garment:
     Landmarks stay on their front-panel vertices (on a seam corner they belong to both panels). A towel has no back
     and is returned unchanged.
 
+    A sewn top's back neckline is cut much higher than its front one, so through the front neckline one sees the
+    inside of the back panel, not what lies behind the garment. ``back_neck_depth`` is the back neckline's depth as
+    a share of the front's (upper-body garments only; 1 cuts both alike): the back panel's neckline and the band of
+    back vertices below it, down to twice the front neckline's depth, are stretched up to it, the collar corners
+    (on the seam) staying where they are.
+
     Args:
         garment: a single sheet from :func:`make_garment`.
         gap_m: initial distance between the panels (more than twice the cloth's collision radius).
+        back_neck_depth: the back neckline's depth over the front's, in ``(0, 1]``.
 
     Returns:
         A garment whose first ``garment.num_vertices`` vertices are the front panel; ``back_vertex`` maps each to
@@ -262,6 +269,8 @@ def two_layer(garment: Garment, gap_m: float = 0.006) -> Garment:
         return garment
     if not gap_m > 0:
         raise ValueError(f"gap_m must be > 0, got {gap_m}")
+    if not 0 < back_neck_depth <= 1:
+        raise ValueError(f"back_neck_depth must be in (0, 1], got {back_neck_depth}")
     n = garment.num_vertices
     loop = boundary_loop(garment.triangles)
     open_inside = np.concatenate([_arc_inside(loop, garment.points[a], garment.points[b])
@@ -276,6 +285,8 @@ def two_layer(garment: Garment, gap_m: float = 0.006) -> Garment:
     front[:, 2] = np.where(seam, 0.0, 0.5 * gap_m)
     back = garment.vertices[doubled].copy()
     back[:, 2] = -0.5 * gap_m
+    if back_neck_depth < 1 and garment.category_type == CATEGORY_TYPE_UPPER:
+        back[:, 1] = _raised_neckline(garment, loop, back[:, :2], back_neck_depth)
     back_triangles = twin[garment.triangles][:, ::-1]
     return replace(
         garment,
@@ -284,6 +295,28 @@ def two_layer(garment: Garment, gap_m: float = 0.006) -> Garment:
         uv=np.concatenate([garment.uv, garment.uv[doubled]]),
         back_vertex=twin,
     )
+
+
+def _raised_neckline(garment: Garment, loop: np.ndarray, xy: np.ndarray, ratio: float) -> np.ndarray:
+    """The y of back-panel points ``xy`` with the neckline ``ratio`` as deep as the front's (see :func:`two_layer`).
+
+    Between the collar corners the front neckline is the curve ``y_f(x)`` (below the corners' height ``top``); the
+    back one is ``top - ratio * (top - y_f(x))``. Each point between the corners and above ``y_lo`` (the deepest
+    point of the neckline less its depth again) moves up in proportion, so ``y_lo`` stays and ``y_f`` goes to the
+    back curve: the stretch spreads over a band of triangles instead of one row."""
+    left, right = garment.points["left_collar"], garment.points["right_collar"]
+    arc = np.concatenate([[left], _arc_inside(loop, left, right), [right]])
+    curve = garment.vertices[arc, :2]
+    curve = curve[np.argsort(curve[:, 0])]
+    top = float(curve[[0, -1], 1].mean())
+    depth = top - float(curve[:, 1].min())
+    y_lo = top - 2.0 * depth
+    x, y = xy[:, 0], xy[:, 1]
+    between = (x > curve[0, 0]) & (x < curve[-1, 0]) & (y > y_lo)
+    y_front = np.interp(x, curve[:, 0], curve[:, 1])
+    y_back = top - ratio * (top - y_front)
+    scale = (y_back - y_lo) / np.maximum(y_front - y_lo, 1e-9)
+    return np.where(between, y_lo + (y - y_lo) * scale, y)
 
 
 # ---------------------------------------------------------------------------------------------- outlines

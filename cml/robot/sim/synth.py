@@ -60,7 +60,9 @@ from cml.robot.sim.states import GEOMETRIC_STATES, apply_folds, jitter_fold, ran
 
 #: 1.1: chest graphics on plain tops. 1.2: the realistic CTU scene's top camera keeps the garment's orientation
 #: (turned by up to ±0.8 rad as documented; 1.1 turned it uniformly, from the camera's tilt: ``CameraSpec.xyaxes``).
-GENERATOR_VERSION = "1.2"
+#: 1.3: realistic tops have their back neckline cut higher than the front one (:data:`BACK_NECK_DEPTH`), so the
+#: front neckline shows the inside of the back panel, as on a sewn top, instead of the wall or table behind.
+GENERATOR_VERSION = "1.3"
 MODES = ("geometric", "physical", "realistic")
 CAMERAS = ("top", "oblique")
 SPLITS = ("train",) * 8 + ("val", "test")
@@ -68,6 +70,9 @@ SPLITS = ("train",) * 8 + ("val", "test")
 HANGING_FRACTION = 0.3
 #: Share of ``realistic`` samples in the In-Lab scene (the rest are the CTU scene).
 LAB_FRACTION = 0.6
+#: Range of a realistic top's back neckline depth as a share of its front one's (drawn per sample): a tee's back
+#: neck drops a few centimetres where its front drops about ten, a scooped or V back cuts deeper.
+BACK_NECK_DEPTH = (0.15, 0.5)
 #: Mesh spacing per mode when none is given: the realistic garments have two panels that collide with each other
 #: while they drape, so they get a coarser mesh.
 DEFAULT_SPACING_M = {"geometric": 0.035, "physical": 0.035, "realistic": 0.045}
@@ -229,7 +234,8 @@ def make_sample(cfg: SynthConfig, index: int) -> dict[str, object]:
     params = _garment_size(kind, rng)
     garment = make_garment(kind, params, cfg.spacing)
     if cfg.mode == "realistic":
-        return _make_realistic(cfg, index, rng, two_layer(garment))
+        back_neck = float(rng.uniform(*BACK_NECK_DEPTH))
+        return _make_realistic(cfg, index, rng, two_layer(garment, back_neck_depth=back_neck), back_neck)
     appearance = sample_appearance(rng)
     cam_name = cfg.cameras[int(rng.integers(len(cfg.cameras)))]
     hanging = cfg.mode == "physical" and rng.random() < HANGING_FRACTION
@@ -266,7 +272,9 @@ def make_sample(cfg: SynthConfig, index: int) -> dict[str, object]:
                          table_pattern=appearance.table_pattern, rgb=obs.rgb, jpeg_quality=95)  # fmt: skip
 
 
-def _make_realistic(cfg: SynthConfig, index: int, rng: np.random.Generator, garment: Garment) -> dict[str, object]:
+def _make_realistic(
+    cfg: SynthConfig, index: int, rng: np.random.Generator, garment: Garment, back_neck_depth: float
+) -> dict[str, object]:
     from cml.robot.sim.world import GarmentWorld
 
     state, cam_name, appearance, camera, folds_rec, vertices = _realistic_scene(cfg, garment, rng)
@@ -284,7 +292,8 @@ def _make_realistic(cfg: SynthConfig, index: int, rng: np.random.Generator, garm
     assert appearance.cloth is not None
     return _write_sample(cfg, index, obs, garment, state=state, folds=folds_rec or [], camera=cam_name,
                          vertices_hash=vertices_hash, garment_pattern=f"cloth:{appearance.cloth.kind}",
-                         table_pattern=f"scene:{appearance.scene}", rgb=rgb, jpeg_quality=quality)  # fmt: skip
+                         table_pattern=f"scene:{appearance.scene}", rgb=rgb, jpeg_quality=quality,
+                         extra={"back_neck_depth": back_neck_depth})  # fmt: skip
 
 
 def _write_sample(
@@ -301,9 +310,10 @@ def _write_sample(
     table_pattern: str,
     rgb: np.ndarray,
     jpeg_quality: int,
+    extra: dict[str, object] | None = None,
 ) -> dict[str, object]:
     """Write a rendered sample's image (``rgb``, which may differ from ``obs.rgb`` by camera effects), depth, mask
-    and ground truth; return its record."""
+    and ground truth (with the mode's own fields ``extra``); return its record."""
     import cv2
 
     out = Path(cfg.out_dir)
@@ -347,6 +357,7 @@ def _write_sample(
         "table_pattern": table_pattern,
         "vertices_sha256": vertices_hash,
         "rgb_sha256": _hash(rgb),
+        **(extra or {}),
     }
     atomic_json(out / "gt" / f"{stem(index)}.json", record)
     return record
