@@ -61,7 +61,9 @@ from cml.robot.sim.states import GEOMETRIC_STATES, apply_folds, jitter_fold, ran
 #: 1.1: chest graphics on plain tops. 1.2: the realistic CTU scene's top camera keeps the garment's orientation
 #: (turned by up to ±0.8 rad as documented; 1.1 turned it uniformly, from the camera's tilt: ``CameraSpec.xyaxes``).
 #: 1.3: realistic tops have their back neckline cut higher than the front one (:data:`BACK_NECK_DEPTH`), so the
-#: front neckline shows the inside of the back panel, as on a sewn top, instead of the wall or table behind.
+#: front neckline shows the inside of the back panel, as on a sewn top, instead of the wall or table behind; drawn
+#: from a stream of its own (:func:`_cut_rng`), so a 1.3 sample differs from the 1.2 one of the same seed and index
+#: only in its back neckline (and in how the cloth drapes with it).
 GENERATOR_VERSION = "1.3"
 MODES = ("geometric", "physical", "realistic")
 CAMERAS = ("top", "oblique")
@@ -137,6 +139,11 @@ class SynthConfig:
 def sample_rng(seed: int, index: int) -> np.random.Generator:
     """The generator of sample ``index``: a pure function of ``(seed, index)``."""
     return np.random.default_rng(np.random.SeedSequence([int(seed), int(index), 0x5EED]))
+
+
+def _cut_rng(seed: int, index: int) -> np.random.Generator:
+    """The generator of the garment's cut in sample ``index`` (the back neckline), apart from :func:`sample_rng`."""
+    return np.random.default_rng(np.random.SeedSequence([int(seed), int(index), 0xC07]))
 
 
 def stem(index: int) -> str:
@@ -234,7 +241,8 @@ def make_sample(cfg: SynthConfig, index: int) -> dict[str, object]:
     params = _garment_size(kind, rng)
     garment = make_garment(kind, params, cfg.spacing)
     if cfg.mode == "realistic":
-        back_neck = float(rng.uniform(*BACK_NECK_DEPTH))
+        # From a stream of its own, so that everything else about the sample is what generator 1.2 drew.
+        back_neck = float(_cut_rng(cfg.seed, index).uniform(*BACK_NECK_DEPTH))
         return _make_realistic(cfg, index, rng, two_layer(garment, back_neck_depth=back_neck), back_neck)
     appearance = sample_appearance(rng)
     cam_name = cfg.cameras[int(rng.integers(len(cfg.cameras)))]
