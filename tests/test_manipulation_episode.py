@@ -50,6 +50,28 @@ def test_folded_hem_reaches_success_with_oracle_perception(
     pairs = [e for e in lines if e["partner"] >= 0]  # ours places with both hands
     assert pairs and all(e["mode"] == "place" and len(e["partner_place_xyz"]) == 3 for e in pairs)
     assert (tmp_path / "episode.gif").read_bytes()[:6] == b"GIF89a"
+    # every landmark it carried was truly off its template position and seen where it lay (the oracle's 5 mm)
+    carried = sum(1 + (e["partner"] >= 0) for e in lines if e["mode"] == "place")
+    assert res.placed == carried >= 2 and res.placed_in_place == 0 and res.placed_misread == 0
+    assert len(lines[0]["true_landmarks_xy_m"]) == 8
+
+
+def test_placement_checks_count_landmarks_already_in_place_and_landmarks_seen_in_the_wrong_spot() -> None:
+    from cml.robot.manipulation.episode import _placement_checks
+
+    truth = np.full((8, 3), np.nan)
+    truth[:4] = [[0.0, 0.0, 0.01], [0.3, 0.0, 0.01], [0.0, 0.4, 0.01], [0.3, 0.4, 0.01]]
+    obs = Observation(rgb=np.zeros((4, 4, 3), np.uint8), depth=np.zeros((4, 4), np.float32),
+                      intrinsics=np.eye(3), extrinsics=np.eye(4), landmarks_xyz=truth)  # fmt: skip
+    believed = truth[:, :2].copy()
+    believed[1] += [0.05, 0.0]  # seen 5 cm from where it lies
+    believed[2] += [0.0, 0.02]  # 2 cm: within the 3 cm tolerance
+    true_errors = np.array([0.01, 0.10, 0.04, 0.03, np.nan, np.nan, np.nan, np.nan])
+    assert _placement_checks([0], believed, obs, true_errors, 0.03) == (1, 0)  # in place, seen right
+    assert _placement_checks([1, 2], believed, obs, true_errors, 0.03) == (0, 1)
+    assert _placement_checks([3], believed, obs, true_errors, 0.03) == (1, 0)  # exactly at the tolerance: in place
+    no_truth = replace(obs, landmarks_xyz=None)
+    assert _placement_checks([0, 1], believed, no_truth, None, 0.03) == (0, 0)
 
 
 def test_a_short_flap_opens_in_one_two_hand_carry_at_the_episodes_speed() -> None:
@@ -204,3 +226,17 @@ def test_a_carry_speed_the_motion_check_refuses_is_a_usage_error(speed: str,
         assert stop.value.code == 2 and "--speed" in capsys.readouterr().err
     with pytest.raises(ValueError, match="speed"):
         build_world("towel", speed_mps=float(speed) if speed != "fast" else -1.0)
+
+
+def test_the_placement_table_pools_each_runs_placements() -> None:
+    from cml.robot.manipulation.evaluate import placement_table
+
+    records = [{"run": "a", "placed": 3, "placed_in_place": 1, "placed_misread": 2},
+               {"run": "a", "placed": 1, "placed_in_place": 0, "placed_misread": 1},
+               {"run": "b", "placed": 0, "placed_in_place": 0, "placed_misread": 0}]  # fmt: skip
+    table = placement_table(records, ["a", "b"])
+    row_a = next(line for line in table.splitlines() if line.startswith("| a |"))
+    assert row_a.split(" | ")[1:4] == ["2", "4", "1/4 = 25 % [5, 70]"] and row_a.startswith("| a | 2 | 4 | 1/4")
+    assert "3/4 = 75 % [30, 95]" in row_a
+    row_b = next(line for line in table.splitlines() if line.startswith("| b |"))
+    assert row_b.count("–") == 2  # no placement: no rate

@@ -58,6 +58,7 @@ class StepLog:
     partner: int = -1
     partner_pick_xyz: list[float] | None = None
     partner_place_xyz: list[float] | None = None
+    true_landmarks_xy_m: list[list[float | None]] | None = None
 
 
 @dataclass
@@ -78,6 +79,11 @@ class EpisodeResult:
         category_correct: share of steps whose perceived category was the true one.
         refused_moved: a refused command changed the robot's state (its ``sim_time_s``, where it has one); must
             never be true.
+        placed: landmarks carried by executed placements (a pair placement carries two).
+        placed_in_place: of those, how many were truly within ``tolerance_m`` of the template already: the
+            perception called them misplaced.
+        placed_misread: of those, how many the perception saw more than ``tolerance_m`` from where they truly
+            were: the gripper went for the wrong spot.
         log: the steps.
         frames: (h, w, 3) uint8 annotated views, when kept.
     """
@@ -94,6 +100,9 @@ class EpisodeResult:
     bad_move: bool
     category_correct: float
     refused_moved: bool = False
+    placed: int = 0
+    placed_in_place: int = 0
+    placed_misread: int = 0
     log: list[StepLog] = field(default_factory=list)
     frames: list[np.ndarray] = field(default_factory=list)
 
@@ -117,6 +126,20 @@ def true_errors(observation: Observation, templates: Mapping[str, Template]) -> 
     if template is None:
         return None
     return template_errors(template, observation.landmarks_xyz[:, :2])
+
+
+def _placement_checks(carried: list[int], believed_xy_m: np.ndarray, observation: Observation,
+                      true_errors_m: np.ndarray | None, tolerance_m: float) -> tuple[int, int]:
+    """Of the landmarks a placement carries: how many were truly within ``tolerance_m`` of the template already,
+    and how many were seen more than ``tolerance_m`` from their true table-plane position (0, 0 without truth)."""
+    in_place = misread = 0
+    for k in carried:
+        if true_errors_m is not None and np.isfinite(true_errors_m[k]) and true_errors_m[k] <= tolerance_m:
+            in_place += 1
+        if observation.landmarks_xyz is not None and np.all(np.isfinite(observation.landmarks_xyz[k, :2])):
+            off = float(np.linalg.norm(np.asarray(believed_xy_m[k], np.float64) - observation.landmarks_xyz[k, :2]))
+            misread += int(off > tolerance_m)
+    return in_place, misread
 
 
 def draw_step(analysis: Analysis, decision: Decision, step: int) -> np.ndarray:
@@ -197,6 +220,7 @@ def run_episode(
     speed = float(getattr(robot, "speed_mps", ws.max_speed_mps))
     final_true: np.ndarray | None = None
     refused_moved = False
+    placed = placed_in_place = placed_misread = 0
     skip: set[int] = set()
     last_place: tuple[int, float] | None = None  # the landmark placed last and its error before
     fitted: np.ndarray | None = None  # the landmarks the last step's template was aligned to
@@ -236,6 +260,7 @@ def run_episode(
             analysis_s=t1 - t0, policy_s=t2 - t1, robot_s=0.0, partner=decision.partner,
             partner_pick_xyz=None if decision.partner_pick_xyz is None else _list(decision.partner_pick_xyz),  # type: ignore[arg-type]
             partner_place_xyz=None if decision.partner_place_xyz is None else _list(decision.partner_place_xyz),  # type: ignore[arg-type]
+            true_landmarks_xy_m=None if obs.landmarks_xyz is None else [_list(r) for r in obs.landmarks_xyz[:, :2]],
         )  # fmt: skip
         log.append(entry)
         if out is not None or keep_frames:
@@ -293,6 +318,11 @@ def run_episode(
         steps += 1
         if decision.mode == "place":
             last_place = (decision.landmark, float(decision.errors_m[decision.landmark]))
+            carried = [decision.landmark] + ([decision.partner] if decision.partner >= 0 else [])
+            placed += len(carried)
+            in_place, misread = _placement_checks(carried, analysis.landmarks_xy_m, obs, te, config.tolerance_m)
+            placed_in_place += in_place
+            placed_misread += misread
         else:
             skip.clear()
     if out is not None:
@@ -316,6 +346,9 @@ def run_episode(
         bad_move=left_ws or bool(final > initial),
         category_correct=float(np.mean(cat_ok)) if cat_ok else np.nan,
         refused_moved=refused_moved,
+        placed=placed,
+        placed_in_place=placed_in_place,
+        placed_misread=placed_misread,
         log=log,
         frames=frames,
     )

@@ -330,9 +330,26 @@ def summary_table(records: Sequence[Mapping[str, Any]], runs: Sequence[str]) -> 
     return markdown_table(header, rows, title="Summary (95 % Wilson intervals)")
 
 
+def placement_table(records: Sequence[Mapping[str, Any]], runs: Sequence[str]) -> str:
+    """One row per run: the landmarks its executed placements carried, how many of them were truly in place already
+    (the perception called them misplaced) and how many were seen more than the tolerance from where they truly lay
+    (the gripper went for the wrong spot). Pooled over episodes, so the intervals treat placements as independent."""
+    rows = []
+    for run in runs:
+        rr = [r for r in records if r["run"] == run]
+        placed = sum(int(r["placed"]) for r in rr)
+        cells = []
+        for key in ("placed_in_place", "placed_misread"):
+            k = sum(int(r[key]) for r in rr)
+            cells.append(_rate([True] * k + [False] * (placed - k)))
+        rows.append([run, str(len(rr)), str(placed), *cells])
+    header = ["run", "episodes", "landmarks placed", "already within tolerance", "seen > tolerance from the truth"]
+    return markdown_table(header, rows, title="Placements (pooled over episodes)")
+
+
 def render_tables(records: Sequence[Mapping[str, Any]], runs: Sequence[RunSpec]) -> str:
     names = [r.name for r in runs if any(rec["run"] == r.name for rec in records)]
-    parts = [summary_table(records, names)]
+    parts = [summary_table(records, names), placement_table(records, names)]
     parts += [success_table(records, n) for n in names]
     parts += [failure_table(records, n) for n in names]
     parts += [classification_table(records, r.name) for r in runs if r.classification and r.name in names]
