@@ -235,8 +235,7 @@ def test_the_placement_table_pools_each_runs_placements() -> None:
                {"run": "a", "placed": 1, "placed_in_place": 0, "placed_misread": 1},
                {"run": "b", "placed": 0, "placed_in_place": 0, "placed_misread": 0}]  # fmt: skip
     table = placement_table(records, ["a", "b"])
-    row_a = next(line for line in table.splitlines() if line.startswith("| a |"))
-    assert row_a.split(" | ")[1:4] == ["2", "4", "1/4 = 25 % [5, 70]"] and row_a.startswith("| a | 2 | 4 | 1/4")
-    assert "3/4 = 75 % [30, 95]" in row_a
-    row_b = next(line for line in table.splitlines() if line.startswith("| b |"))
-    assert row_b.count("–") == 2  # no placement: no rate
+    cells = {line.split("|")[1].strip(): [c.strip() for c in line.strip("|").split("|")[1:]]
+             for line in table.splitlines() if line.startswith("| a |") or line.startswith("| b |")}  # fmt: skip
+    assert cells["a"] == ["2", "4", "1/4 = 25 % [5, 70]", "3/4 = 75 % [30, 95]"]
+    assert cells["b"] == ["1", "0", "–", "–"]  # no placement: no rate
